@@ -1,0 +1,1 @@
+"""Dagster wiring of the EgoHumans pipeline: partitions, assets, checks, sensors, IO manager, CLI."""

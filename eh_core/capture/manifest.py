@@ -1,0 +1,69 @@
+"""ClipManifest: what a capture folder holds (cameras, streams, frames, wearers, split)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from eh_core.products import Product
+
+
+@dataclasses.dataclass(frozen=True)
+class ClipManifest(Product):
+    """One row per view (an exo camera, or one stream of an Aria device).
+
+    Columns (V views):
+        view        (V,) str   view id: ``"cam01"`` for exo, ``"aria01/rgb"`` for an ego stream
+        device      (V,) str   ``"cam01"`` or ``"aria01"``
+        kind        (V,) str   ``"exo"`` or ``"ego"``
+        stream      (V,) str   ``""`` for exo, ``"rgb"``, ``"left"`` or ``"right"`` for ego
+        width       (V,) int   image width in pixels
+        height      (V,) int   image height in pixels
+        num_images  (V,) int   images found for this view
+        image_dir   (V,) str   folder of the images, relative to the capture root
+    Attributes:
+        clip        partition key (slug)
+        root        absolute path of the capture folder when it was read
+        scene       activity (``tagging``, ``fencing``, ...) or ``""`` when unknown
+        split       ``"train"`` or ``"test"``
+        fps         frame rate shared by all views (Hz)
+        frames      frame indices present in every view, ascending (the images are ``%05d.jpg``)
+        timestamps_s  time of each frame in seconds (``frames`` order)
+        wearers     ego device -> person id (the wearer of those glasses)
+        has_colmap  whether ``colmap/workplace`` holds a solved reconstruction
+        has_mps     ego devices with MPS output (``closed_loop_trajectory.csv``)
+        has_gt      whether ``gt/`` holds ground truth
+        simulated   names of inputs produced by a simulator (e.g. ``["detections", "keypoints2d"]``)
+    """
+
+    SCHEMA_VERSION = 1
+
+    view: np.ndarray
+    device: np.ndarray
+    kind: np.ndarray
+    stream: np.ndarray
+    width: np.ndarray
+    height: np.ndarray
+    num_images: np.ndarray
+    image_dir: np.ndarray
+    clip: str
+    root: str
+    scene: str
+    split: str
+    fps: float
+    frames: list
+    timestamps_s: list
+    wearers: dict
+    has_colmap: bool
+    has_mps: list
+    has_gt: bool
+    simulated: list
+
+    @property
+    def exo_cameras(self) -> list[str]:
+        return [str(v) for v, k in zip(self.view, self.kind) if k == "exo"]
+
+    @property
+    def ego_devices(self) -> list[str]:
+        return sorted({str(d) for d, k in zip(self.device, self.kind) if k == "ego"})
