@@ -72,12 +72,12 @@ class Product:
             if dtypes[name] == "str":
                 arrays[name] = pa.array([str(v) for v in value.reshape(len(value))], type=pa.string())
                 continue
-            flat = np.ascontiguousarray(value).reshape(len(value), -1) if value.ndim > 1 else value
             if value.ndim > 1:
-                width = flat.shape[1]
-                arrays[name] = pa.FixedSizeListArray.from_arrays(pa.array(flat.reshape(-1)), width)
+                width = int(np.prod(value.shape[1:]))
+                flat = np.ascontiguousarray(value).reshape(-1)
+                arrays[name] = pa.FixedSizeListArray.from_arrays(pa.array(flat), width)
             else:
-                arrays[name] = pa.array(flat)
+                arrays[name] = pa.array(value)
         attributes = {
             f.name: _to_jsonable(getattr(self, f.name))
             for f in dataclasses.fields(cls)
