@@ -1,0 +1,291 @@
+"""Finding captures under a data root and reading one into a ClipManifest.
+
+The layout is documented in ``docs/capture-format.md``; every rule enforced here is listed
+there under "What the reader checks".
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import unicodedata
+from pathlib import Path
+
+import numpy as np
+
+from eh_core.capture.aria_calib import STREAMS, list_calib_files, read_aria_calib
+from eh_core.capture.errors import CaptureFormatError
+from eh_core.capture.images import jpeg_size, list_frame_images
+from eh_core.capture.manifest import ClipManifest
+from eh_core.capture.mps import check_trajectory_header
+
+EXO_CAMERA = re.compile(r"^cam\d{2,}$")
+EGO_DEVICE = re.compile(r"^aria(\d{2,})$")
+METADATA_FILE = "metadata.json"
+METADATA_FORMAT = "egohumans-capture"
+METADATA_VERSION = 1
+DEFAULT_FPS = 20.0  # EgoHumans release frame rate
+SPLITS = ("train", "test")
+COLMAP_DIR = Path("colmap") / "workplace"
+COLMAP_FILES = ("cameras.txt", "images.txt", "points3D.txt")
+MPS_TRAJECTORY = Path("mps") / "closed_loop_trajectory.csv"
+
+
+def slugify(text: str) -> str:
+    """Partition key for ``text``: lower case ``[a-z0-9_-]``, other runs -> ``-``, ends stripped.
+
+    Accents are folded first (``"Café"`` -> ``"cafe"``). Raises ValueError when nothing usable
+    is left, since Dagster partition keys cannot be empty.
+    """
+    folded = unicodedata.normalize("NFKD", text).encode("ascii", "ignore").decode("ascii")
+    slug = re.sub(r"[^a-z0-9_-]+", "-", folded.lower()).strip("-")
+    if not slug:
+        raise ValueError(f"{text!r} has no characters usable in a partition key")
+    return slug
+
+
+def is_capture_dir(path: Path) -> bool:
+    """Whether ``path`` is a capture folder: it holds ``ego/`` and/or ``exo/``."""
+    path = Path(path)
+    return (path / "ego").is_dir() or (path / "exo").is_dir()
+
+
+def discover_captures(data_root: Path) -> dict[str, Path]:
+    """Every capture folder under ``data_root``, keyed by the slug of its relative path.
+
+    Searched recursively (the release nests ``01_tagging/001_tagging``), hidden folders
+    skipped, never inside a capture. The key joins the path parts with ``-``
+    (``01_tagging/001_tagging`` -> ``01_tagging-001_tagging``); a root that is itself a
+    capture is keyed by its own name. Raises CaptureFormatError when the root is missing,
+    holds no capture, or two captures have the same key.
+    """
+    root = Path(data_root)
+    if not root.is_dir():
+        raise CaptureFormatError(root, "data root not found")
+    found: dict[str, Path] = {}
+
+    def add(folder: Path) -> None:
+        relative = folder.relative_to(root)
+        key = slugify("-".join(relative.parts) if relative.parts else root.resolve().name)
+        if key in found:
+            raise CaptureFormatError(
+                folder, f"capture key {key!r} is also the key of {found[key]}; rename one of them"
+            )
+        found[key] = folder
+
+    visited: set[str] = set()
+    for current, dirs, _files in os.walk(root, followlinks=True):
+        real = os.path.realpath(current)
+        if real in visited:  # a symlink loop
+            dirs[:] = []
+            continue
+        visited.add(real)
+        folder = Path(current)
+        if is_capture_dir(folder):
+            add(folder)
+            dirs[:] = []  # do not descend into a capture
+            continue
+        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+    if not found:
+        raise CaptureFormatError(root, "no capture folders found (a capture holds ego/ and/or exo/)")
+    return dict(sorted(found.items()))
+
+
+# --------------------------------------------------------------------------- metadata.json
+def _read_metadata(capture: Path) -> dict:
+    path = capture / METADATA_FILE
+    if not path.exists():
+        return {}
+    try:
+        meta = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise CaptureFormatError(path, f"invalid JSON: {exc.msg}", exc.lineno) from None
+    if not isinstance(meta, dict):
+        raise CaptureFormatError(path, "must hold a JSON object")
+
+    def fail(problem: str) -> None:
+        raise CaptureFormatError(path, problem)
+
+    if "format" in meta and meta["format"] != METADATA_FORMAT:
+        fail(f"format is {meta['format']!r}, expected {METADATA_FORMAT!r}")
+    if "version" in meta and meta["version"] != METADATA_VERSION:
+        fail(f"version {meta['version']!r} is not supported (this reader knows version {METADATA_VERSION})")
+    for key in ("clip", "scene"):
+        if key in meta and not isinstance(meta[key], str):
+            fail(f"{key} must be a string")
+    if "split" in meta and meta["split"] not in SPLITS:
+        fail(f"split is {meta['split']!r}, expected one of {SPLITS}")
+    if "fps" in meta:
+        fps = meta["fps"]
+        if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not math.isfinite(fps) or fps <= 0:
+            fail(f"fps must be a positive number, got {fps!r}")
+    if "wearers" in meta:
+        wearers = meta["wearers"]
+        if not isinstance(wearers, dict) or not all(
+            isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in wearers.values()
+        ):
+            fail('wearers must map devices to person ids >= 0, e.g. {"aria01": 0}')
+        if len(set(wearers.values())) != len(wearers):
+            fail(f"wearers gives one person id to two devices: {wearers}")
+    if "simulated" in meta and not (
+        isinstance(meta["simulated"], list) and all(isinstance(s, str) for s in meta["simulated"])
+    ):
+        fail("simulated must be a list of strings")
+    return meta
+
+
+def _default_scene(capture: Path) -> str:
+    # Release folders are NNN_scene (e.g. 001_tagging): the scene is the name without the number.
+    return re.sub(r"^\d+_", "", capture.name)
+
+
+# --------------------------------------------------------------------------- views
+def _sub_dirs(folder: Path, pattern: re.Pattern) -> list[Path]:
+    return sorted(p for p in folder.iterdir() if p.is_dir() and pattern.match(p.name))
+
+
+def _check_same_frames(views: list[tuple[str, Path, list[int]]]) -> list[int]:
+    """All views must hold the same frames; the first view missing one names it."""
+    union = sorted(set().union(*(set(frames) for _, _, frames in views)))
+    for _view, image_dir, frames in views:
+        missing = sorted(set(union) - set(frames))
+        if missing:
+            other = next(d for _, d, f in views if missing[0] in f)
+            shown = ", ".join(f"{m:05d}.jpg" for m in missing[:5]) + (" ..." if len(missing) > 5 else "")
+            raise CaptureFormatError(
+                image_dir,
+                f"{len(missing)} frame(s) missing that other views have: {shown} (e.g. in {other})",
+            )
+    return union
+
+
+def read_manifest(capture_dir: Path, clip: str | None = None) -> ClipManifest:
+    """Validate a capture folder and describe it as a ClipManifest (one row per view).
+
+    ``clip`` is the partition key to record; default: ``metadata.json``'s ``clip`` or the
+    folder name, slugified. Raises CaptureFormatError (file, line when known, problem) on
+    the first violation of the rules in docs/capture-format.md. Reads one image header per
+    view and every calib file; never decodes images.
+    """
+    capture = Path(capture_dir)
+    if not capture.is_dir():
+        raise CaptureFormatError(capture, "capture folder not found")
+    if not is_capture_dir(capture):
+        raise CaptureFormatError(capture, "not a capture: holds neither ego/ nor exo/")
+    meta = _read_metadata(capture)
+    rows: list[dict] = []
+    frame_sets: list[tuple[str, Path, list[int]]] = []
+
+    def add_view(view: str, device: str, kind: str, stream: str, image_dir: Path) -> None:
+        images = list_frame_images(image_dir)
+        first = next(iter(images.values()))
+        width, height = jpeg_size(first)
+        rows.append(
+            dict(view=view, device=device, kind=kind, stream=stream, width=width, height=height,
+                 num_images=len(images), image_dir=image_dir.relative_to(capture).as_posix())
+        )
+        frame_sets.append((view, image_dir, list(images)))
+
+    exo = capture / "exo"
+    if exo.is_dir():
+        cams = _sub_dirs(exo, EXO_CAMERA)
+        if not cams:
+            raise CaptureFormatError(exo, "holds no camera folders (camNN)")
+        for cam in cams:
+            add_view(cam.name, cam.name, "exo", "", cam / "images")
+
+    ego = capture / "ego"
+    devices: list[str] = []
+    if ego.is_dir():
+        arias = _sub_dirs(ego, EGO_DEVICE)
+        if not arias:
+            raise CaptureFormatError(ego, "holds no Aria device folders (ariaNN)")
+        for aria in arias:
+            devices.append(aria.name)
+            for stream in STREAMS:
+                add_view(f"{aria.name}/{stream}", aria.name, "ego", stream, aria / "images" / stream)
+
+    frames = _check_same_frames(frame_sets)
+
+    # Every ego device: one well-formed calib file per frame, no more, no fewer.
+    for name in devices:
+        calib_dir = ego / name / "calib"
+        calib_files = list_calib_files(calib_dir)
+        missing = sorted(set(frames) - set(calib_files))
+        extra = sorted(set(calib_files) - set(frames))
+        if missing:
+            raise CaptureFormatError(
+                calib_dir, f"no calibration for {len(missing)} frame(s), first {missing[0]:05d}.txt"
+            )
+        if extra:
+            raise CaptureFormatError(
+                calib_files[extra[0]], f"calibration for frame {extra[0]}, which has no images"
+            )
+        for path in calib_files.values():
+            read_aria_calib(path)
+
+    has_mps = []
+    for name in devices:
+        trajectory = ego / name / MPS_TRAJECTORY
+        if trajectory.is_file():
+            check_trajectory_header(trajectory)
+            has_mps.append(name)
+
+    colmap = capture / COLMAP_DIR
+    has_colmap = False
+    if colmap.is_dir():
+        present = [f for f in COLMAP_FILES if (colmap / f).is_file()]
+        if present and len(present) < len(COLMAP_FILES):
+            missing_files = sorted(set(COLMAP_FILES) - set(present))
+            raise CaptureFormatError(colmap, f"incomplete COLMAP text model: {', '.join(missing_files)} missing")
+        if not present and any(colmap.glob("*.bin")):
+            raise CaptureFormatError(
+                colmap, "binary COLMAP model; this reader needs the text model "
+                "(colmap model_converter --output_type TXT)"
+            )
+        has_colmap = bool(present)
+
+    gt = capture / "gt"
+    has_gt = gt.is_dir() and any(p.is_file() for p in gt.rglob("*"))
+
+    fps = float(meta.get("fps", DEFAULT_FPS))
+    wearers = meta.get("wearers")
+    if wearers is None:
+        wearers = {d: int(EGO_DEVICE.match(d).group(1)) - 1 for d in devices}
+    elif set(wearers) != set(devices):
+        raise CaptureFormatError(
+            capture / METADATA_FILE,
+            f"wearers names devices {sorted(wearers)}, but ego/ holds {devices}",
+        )
+    if clip is None:
+        clip = slugify(meta.get("clip") or capture.name)
+    elif slugify(clip) != clip:
+        raise ValueError(f"clip {clip!r} is not a partition key (slug would be {slugify(clip)!r})")
+
+    def column(key: str, dtype) -> np.ndarray:
+        return np.array([r[key] for r in rows], dtype=dtype)
+
+    return ClipManifest(
+        view=column("view", str),
+        device=column("device", str),
+        kind=column("kind", str),
+        stream=column("stream", str),
+        width=column("width", np.int64),
+        height=column("height", np.int64),
+        num_images=column("num_images", np.int64),
+        image_dir=column("image_dir", str),
+        clip=clip,
+        root=str(capture.resolve()),
+        scene=str(meta.get("scene", _default_scene(capture))),
+        split=str(meta.get("split", "train")),
+        fps=fps,
+        frames=[int(f) for f in frames],
+        timestamps_s=[(f - frames[0]) / fps for f in frames],
+        wearers={d: int(wearers[d]) for d in devices},
+        has_colmap=has_colmap,
+        has_mps=has_mps,
+        has_gt=has_gt,
+        simulated=list(meta.get("simulated", [])),
+    )
