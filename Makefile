@@ -4,20 +4,24 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 PIP    := $(BIN)/python -m pip
-# CPU PyTorch pinned: an unpinned torch pulls a multi-GB CUDA build.
+# CPU PyTorch, installed first at the version pinned in constraints-cpu.txt. PyPI's Linux wheel
+# of that version pulls a multi-GB CUDA build; PyTorch's CPU index adds `torch==X+cpu`, which pip
+# prefers (a local version sorts above the plain one). The constraints file then keeps every
+# later install on that torch. `make TORCH_INDEX= ...` skips the extra index (offline mirrors).
+TORCH_INDEX ?= https://download.pytorch.org/whl/cpu
 PIN    := -c constraints-cpu.txt
 DATA   ?= data_samples
 
 export DAGSTER_HOME ?= $(CURDIR)/.dagster
 
-.PHONY: run test install install-dev clean
+.PHONY: run test ui install install-dev clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(PIP) install -q --upgrade pip
 
 $(VENV)/.installed: $(BIN)/python pyproject.toml constraints-cpu.txt
-	$(PIP) install -q $(PIN) torch
+	$(PIP) install -q $(PIN) $(if $(TORCH_INDEX),--extra-index-url $(TORCH_INDEX)) torch
 	$(PIP) install -q $(PIN) -e .
 	touch $@
 
@@ -28,11 +32,16 @@ $(VENV)/.installed-dev: $(VENV)/.installed
 install: $(VENV)/.installed
 install-dev: $(VENV)/.installed-dev
 
+# Registers every clip under $(DATA) as a partition, materializes all assets, prints a summary.
 run: install
 	$(BIN)/eh annotate $(DATA)
 
 test: install-dev
 	$(BIN)/python -m pytest
+
+# The Dagster UI on the same instance (.dagster/) as `make run`.
+ui: install
+	$(BIN)/eh ui
 
 clean:
 	rm -rf .dagster storage

@@ -1,0 +1,23 @@
+"""The ``eh`` command. Each command is a module here; a command family (``eh eval ...``,
+``eh export ...``) is a ``typer.Typer()`` in its own module, added with ``app.add_typer``."""
+
+from __future__ import annotations
+
+import typer
+
+from eh_assets.cli.annotate import annotate
+from eh_assets.cli.synth import synth
+from eh_assets.cli.ui import ui
+
+app = typer.Typer(
+    name="eh",
+    help="EgoHumans pipeline: multi-human 3D annotation of egocentric captures, as Dagster assets.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_show_locals=False,
+)
+app.command()(annotate)
+app.command()(ui)
+app.command()(synth)
+
+__all__ = ["app"]

@@ -1,0 +1,62 @@
+"""``eh annotate``: register the clips as partitions and materialize every annotation asset for
+each of them, in-process, against the persistent instance; then print one row per asset x clip.
+
+Dagster is imported inside the command so that ``eh --help`` stays quick."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+
+def annotate(
+    data_root: Annotated[
+        Path | None,
+        typer.Argument(help="Folder of capture folders. Default: $EH_DATA_ROOT, else data_samples/."),
+    ] = None,
+    clip: Annotated[
+        list[str] | None, typer.Option("--clip", "-c", help="Only this clip (name or key); repeatable.")
+    ] = None,
+    storage_root: Annotated[
+        Path | None, typer.Option(help="Where products go. Default: $EH_STORAGE_ROOT, else .dagster/storage.")
+    ] = None,
+    verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Show Dagster's run log.")] = False,
+) -> None:
+    """Annotate every clip under DATA_ROOT: register partitions, materialize all assets, print a summary.
+
+    Exits 1 if any asset failed, 2 for a bad data root or --clip.
+    """
+    import dagster as dg
+
+    from eh_assets.annotation_runs import annotate_clips, find_clips, format_summary
+    from eh_assets.instance import ensure_pools, prepare_dagster_home
+    from eh_assets.paths import resolve_path
+    from eh_assets.resources import data_root_resource
+    from eh_core.capture import CaptureFormatError
+
+    root = resolve_path(data_root) if data_root is not None else data_root_resource().resolved()
+    try:
+        clips = find_clips(root, clip or ())
+    except CaptureFormatError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    try:
+        home = prepare_dagster_home()
+    except FileNotFoundError as exc:  # a non-editable install run outside the repo
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    typer.echo(f"Annotating {len(clips)} clip(s) from {root} (DAGSTER_HOME={home})")
+    with dg.DagsterInstance.get() as instance:
+        ensure_pools(instance)
+        outcomes = annotate_clips(
+            instance,
+            root,
+            list(clips),
+            storage_root=resolve_path(storage_root) if storage_root is not None else None,
+            log_level="INFO" if verbose else "CRITICAL",
+        )
+    typer.echo(format_summary(outcomes))
+    if not all(o.ok for o in outcomes):
+        raise typer.Exit(1)

@@ -1,0 +1,36 @@
+"""The Dagster code location: ``dagster dev`` from the repo root finds ``defs`` here through
+``[tool.dagster] module_name`` in pyproject.toml."""
+
+from __future__ import annotations
+
+import os
+
+import dagster as dg
+
+import eh_assets.assets
+from eh_assets.assets._clip_asset import PRODUCT_IO_MANAGER_KEY
+from eh_assets.io_manager import ProductIOManager
+from eh_assets.resources import data_root_resource, storage_resource
+from eh_assets.sensors import annotate_clip_job, clip_folder_sensor
+
+ASSETS = dg.load_assets_from_package_module(eh_assets.assets)
+ASSET_CHECKS = dg.load_asset_checks_from_package_module(eh_assets.assets)
+
+
+def build_resources(
+    data_root: str | os.PathLike[str] | None = None, storage_root: str | os.PathLike[str] | None = None
+) -> dict[str, object]:
+    """The resources every asset may ask for; ``None`` means the env var, else the default."""
+    return {
+        "data_root": data_root_resource(data_root),
+        PRODUCT_IO_MANAGER_KEY: ProductIOManager(storage=storage_resource(storage_root)),
+    }
+
+
+defs = dg.Definitions(
+    assets=ASSETS,
+    asset_checks=ASSET_CHECKS,
+    jobs=[annotate_clip_job],
+    sensors=[clip_folder_sensor],
+    resources=build_resources(),
+)

@@ -1,0 +1,162 @@
+"""One IO manager for every product: ``eh_core.products.Product`` records as Parquet files.
+
+Layout: ``<storage root>/<asset key path>/<partition key>.parquet`` (an unpartitioned asset:
+``<storage root>/<asset key path>.parquet``). Each file is written to a temporary file in the
+same folder and moved into place with ``os.replace``, so a reader sees the old file or the new
+one, never half of one; when serialization fails the temporary file is removed and nothing new
+is left behind (an earlier good file of the same partition stays, as the last materialization
+still points at it).
+
+File metadata (Parquet key-value metadata): what ``Product.to_table`` puts in the schema —
+``eh.product`` (class name), ``eh.schema_version``, attributes, column shapes and dtypes — plus
+``eh.product_class`` (``module:QualName``), ``eh.asset_key`` and ``eh.partition``.
+
+Reading picks the class from ``eh.product_class`` in the file, not from the consumer's type
+annotation: a downstream asset may leave its input unannotated, or take many partitions as a
+``dict``, and the file then still says what it holds. The declared type, when it is a Product
+class, is used as a check (and as the fallback for a file without the key); ``from_table`` then
+refuses a class-name or schema-version mismatch.
+"""
+
+from __future__ import annotations
+
+import collections.abc
+import importlib
+import os
+import tempfile
+import typing
+from pathlib import Path
+from typing import Any
+
+import dagster as dg
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from eh_assets.resources import StorageResource
+from eh_core.products import Product, ProductSchemaError
+
+META_PRODUCT_CLASS = b"eh.product_class"
+META_ASSET_KEY = b"eh.asset_key"
+META_PARTITION = b"eh.partition"
+SUFFIX = ".parquet"
+
+
+def product_path(root: Path, asset_key: dg.AssetKey, partition: str | None) -> Path:
+    """Where the product of ``asset_key`` (one ``partition``, or unpartitioned) is stored."""
+    folder = root.joinpath(*asset_key.path)
+    return folder / f"{partition}{SUFFIX}" if partition is not None else folder.with_suffix(SUFFIX)
+
+
+def write_product(product: Product, path: Path, extra_metadata: dict[bytes, bytes] | None = None) -> None:
+    """Write ``product`` to ``path`` atomically (temp file in the same folder + ``os.replace``)."""
+    if not isinstance(product, Product):
+        raise TypeError(
+            f"{path}: the product IO manager stores eh_core.products.Product records, "
+            f"got {type(product).__module__}.{type(product).__qualname__}"
+        )
+    cls = type(product)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    tmp = Path(tmp_name)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            table = product.to_table()
+            metadata = dict(table.schema.metadata or {})
+            metadata[META_PRODUCT_CLASS] = f"{cls.__module__}:{cls.__qualname__}".encode()
+            metadata.update(extra_metadata or {})
+            pq.write_table(table.replace_schema_metadata(metadata), handle)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def read_product(path: Path, expected: type | None = None) -> Product:
+    """Read a product file; the class comes from the file (``eh.product_class``), else ``expected``."""
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: product file not found (was its asset materialized?)")
+    try:
+        table = pq.read_table(path)
+    except (OSError, pa.ArrowException) as exc:
+        raise ProductSchemaError(f"{path}: not a readable Parquet file ({exc})") from exc
+    meta = table.schema.metadata or {}
+    cls = _file_class(path, meta.get(META_PRODUCT_CLASS, b"").decode(), expected)
+    if _is_product_class(expected) and not issubclass(cls, expected):  # type: ignore[arg-type]
+        raise ProductSchemaError(
+            f"{path}: holds a {cls.__qualname__}, the input asks for {expected.__qualname__}"  # type: ignore[union-attr]
+        )
+    try:
+        return cls.from_table(table)
+    except ProductSchemaError as exc:
+        raise ProductSchemaError(f"{path}: {exc}") from exc
+
+
+def _file_class(path: Path, dotted: str, expected: Any) -> type[Product]:
+    """The class named in the file; the declared one if the file names none or it moved away."""
+    cls: Any = None
+    if dotted:
+        module_name, _, qualname = dotted.partition(":")
+        try:
+            cls = importlib.import_module(module_name)
+            for part in qualname.split("."):
+                cls = getattr(cls, part)
+        except (ImportError, AttributeError) as exc:
+            if not _is_product_class(expected):
+                raise ProductSchemaError(f"{path}: product class {dotted!r} cannot be imported ({exc})") from exc
+            cls = expected  # from_table still checks the class name and schema version
+    else:
+        cls = expected
+    if not _is_product_class(cls):
+        raise ProductSchemaError(f"{path}: cannot tell which Product class the file holds")
+    return cls
+
+
+def _is_product_class(obj: Any) -> bool:
+    return isinstance(obj, type) and issubclass(obj, Product)
+
+
+class ProductIOManager(dg.ConfigurableIOManager):
+    """Stores every asset's Product as one Parquet file per asset per clip under the storage root."""
+
+    storage: StorageResource
+
+    def _path(self, context: dg.OutputContext | dg.InputContext, partition: str | None) -> Path:
+        return product_path(self.storage.resolved(), context.asset_key, partition)
+
+    def handle_output(self, context: dg.OutputContext, obj: Product) -> None:
+        partition = None
+        if context.has_asset_partitions:
+            keys = list(context.asset_partition_keys)
+            if len(keys) != 1:  # a single-run backfill of many clips would need one product per clip
+                raise ValueError(f"{context.asset_key.to_user_string()}: one product per run and clip, got {keys}")
+            partition = keys[0]
+        path = self._path(context, partition)
+        extra = {META_ASSET_KEY: context.asset_key.to_user_string().encode()}
+        if partition is not None:
+            extra[META_PARTITION] = partition.encode()
+        write_product(obj, path, extra)
+        context.add_output_metadata(
+            {
+                "path": dg.MetadataValue.path(str(path)),
+                "rows": obj.num_rows,
+                "bytes": path.stat().st_size,
+                "schema_version": type(obj).SCHEMA_VERSION,
+            }
+        )
+
+    def load_input(self, context: dg.InputContext) -> Product | dict[str, Product]:
+        """One upstream partition -> the product; several (or a ``dict`` annotation) -> clip -> product.
+
+        An input that maps many clips (e.g. a model trained on every ``train`` clip) should be
+        annotated ``dict[str, SomeProduct]`` so it stays a dict even when only one clip exists.
+        """
+        declared = context.dagster_type.typing_type if context.dagster_type else None
+        if not context.has_asset_partitions:
+            return read_product(self._path(context, None), declared)
+        keys = list(context.asset_partition_keys)
+        wants_dict = typing.get_origin(declared) in (dict, collections.abc.Mapping)
+        if len(keys) == 1 and not wants_dict:
+            return read_product(self._path(context, keys[0]), declared)
+        return {key: read_product(self._path(context, key)) for key in keys}

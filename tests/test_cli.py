@@ -1,0 +1,100 @@
+"""The `eh` command: installed console script, `eh annotate` end to end on a persistent instance."""
+
+from __future__ import annotations
+
+import importlib.metadata
+import subprocess
+import sys
+from pathlib import Path
+
+import dagster as dg
+import pytest
+from capture_factory import write_capture
+from typer.testing import CliRunner
+
+from eh_assets.cli import app
+from eh_assets.partitions import CLIPS
+
+runner = CliRunner()
+
+
+@pytest.fixture
+def env(tmp_path, monkeypatch):
+    """A private DAGSTER_HOME and storage root; the data root holds two good clips."""
+    monkeypatch.setenv("DAGSTER_HOME", str(tmp_path / "home"))
+    monkeypatch.setenv("EH_STORAGE_ROOT", str(tmp_path / "storage"))
+    monkeypatch.delenv("EH_DATA_ROOT", raising=False)
+    data = tmp_path / "data"
+    write_capture(data / "tagging" / "clip_a", frames=2, with_mps=False, with_colmap=False)
+    write_capture(data / "tagging" / "clip_b", frames=3, exo_cameras=3, with_mps=False, with_colmap=False)
+    return tmp_path
+
+
+def test_eh_is_an_installed_console_command():
+    (entry,) = importlib.metadata.entry_points(group="console_scripts", name="eh")
+    assert entry.load() is app, "run `make test` (it installs the project) or `pip install -e .`"
+    proc = subprocess.run([sys.executable, "-m", "eh_assets.cli", "--help"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0
+    for command in ("annotate", "ui", "synth"):
+        assert command in proc.stdout
+
+
+def test_annotate_registers_materializes_and_summarizes(env):
+    result = runner.invoke(app, ["annotate", str(env / "data")])
+    assert result.exit_code == 0, result.output
+    lines = result.output.splitlines()
+    rows = [line.split() for line in lines if line.startswith("clip_manifest")]
+    assert [(r[1], r[2]) for r in rows] == [("tagging-clip_a", "materialized"), ("tagging-clip_b", "materialized")]
+    assert "frames=2" in lines[lines.index(next(x for x in lines if "tagging-clip_a" in x))]
+    assert "views=6" in result.output  # clip_b: 3 exo + 1 Aria x 3 streams
+    assert "2/2 succeeded over 2 clip(s)" in result.output
+    assert (env / "storage" / "clip_manifest" / "tagging-clip_b.parquet").is_file()
+    assert (env / "home" / "dagster.yaml").is_symlink()
+    with dg.DagsterInstance.from_config(str(env / "home")) as instance:  # persistent: readable afterwards
+        assert sorted(instance.get_dynamic_partitions(CLIPS)) == ["tagging-clip_a", "tagging-clip_b"]
+        done = instance.get_materialized_partitions(dg.AssetKey("clip_manifest"))
+        assert done == {"tagging-clip_a", "tagging-clip_b"}
+    again = runner.invoke(app, ["annotate", str(env / "data"), "--clip", "clip_b"])  # folder name works too
+    assert again.exit_code == 0, again.output
+    assert [line.split()[1] for line in again.output.splitlines() if line.startswith("clip_manifest")] == ["tagging-clip_b"]
+
+
+def test_annotate_failure_is_reported_without_a_traceback(env):
+    bad = env / "data" / "tagging" / "clip_b" / "ego" / "aria01" / "calib" / "00002.txt"
+    bad.write_text("header\n1 2 3\n")
+    result = runner.invoke(app, ["annotate", str(env / "data")])
+    assert result.exit_code == 1, result.output
+    assert "Traceback" not in result.output
+    statuses = {line.split()[1]: line.split()[2] for line in result.output.splitlines() if line.startswith("clip_manifest")}
+    assert statuses == {"tagging-clip_a": "materialized", "tagging-clip_b": "failed"}
+    assert f"error: clip_manifest [tagging-clip_b]: CaptureFormatError: {bad}" in result.output
+    assert "1/2 succeeded" in result.output
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["annotate", "{tmp}/nowhere"], "{tmp}/nowhere: data root not found"),
+        (["annotate", "{tmp}/data", "--clip", "no_such_clip"], "no clip (or several) for ['no_such_clip'] here"),
+    ],
+)
+def test_annotate_bad_input_exits_2_with_a_clear_message(env, args, message):
+    result = runner.invoke(app, [a.format(tmp=env) for a in args])
+    assert result.exit_code == 2, result.output
+    assert message.format(tmp=env) in result.output and "Traceback" not in result.output
+    assert not (env / "home").exists()  # nothing touched before the input was checked
+
+
+def test_synth_help_lists_its_options():
+    result = runner.invoke(app, ["synth", "--help"])
+    assert result.exit_code == 0
+    for option in ("--scene", "--seed", "--frames", "--people", "--exo", "--size"):
+        assert option in result.output
+
+
+def test_synth_passes_its_options_to_the_simulator(tmp_path):
+    # The simulator validates before it renders: a bad option comes back as a clear exit 2.
+    result = runner.invoke(app, ["synth", str(tmp_path / "c"), "--scene", "tagging", "--seed", "1", "--people", "9"])
+    assert result.exit_code == 2, result.output
+    assert "error: people must be 2-4" in result.output and "Traceback" not in result.output
+    assert not (tmp_path / "c").exists()
