@@ -6,7 +6,9 @@ from __future__ import annotations
 import typer
 
 from eh_assets.cli.annotate import annotate
+from eh_assets.cli.evaluate import eval_app
 from eh_assets.cli.synth import synth
+from eh_assets.cli.track import track_app
 from eh_assets.cli.ui import ui
 
 app = typer.Typer(
@@ -19,5 +21,7 @@ app = typer.Typer(
 app.command()(annotate)
 app.command()(ui)
 app.command()(synth)
+app.add_typer(eval_app, name="eval")
+app.add_typer(track_app, name="track")
 
 __all__ = ["app"]

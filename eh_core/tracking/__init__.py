@@ -1,0 +1,39 @@
+"""Multi-object trackers (Stage 3): SORT and ByteTrack on 2D boxes, and the generic ByteTrack
+core with an optional 3D root term that the 3D-aware trackers (SimpleBaseline, EgoFormer) feed."""
+
+from eh_core.tracking.association import association_cost, linear_assignment
+from eh_core.tracking.bytetrack import ByteTrackConfig, ByteTracker
+from eh_core.tracking.kalman import (
+    BoxKalmanFilter,
+    PointKalmanFilter,
+    StaticBox,
+    ltwh_to_usr,
+    roots_camera_to_world,
+    usr_to_ltwh,
+)
+from eh_core.tracking.runner import TRACKERS, make_tracker, sequence_length_and_rate, track_mot
+from eh_core.tracking.sort import SortConfig, SortTracker
+from eh_core.tracking.track import FrameTracks, RootFilterConfig, Track, TrackState
+
+__all__ = [
+    "TRACKERS",
+    "BoxKalmanFilter",
+    "ByteTrackConfig",
+    "ByteTracker",
+    "FrameTracks",
+    "PointKalmanFilter",
+    "RootFilterConfig",
+    "SortConfig",
+    "SortTracker",
+    "StaticBox",
+    "Track",
+    "TrackState",
+    "association_cost",
+    "linear_assignment",
+    "ltwh_to_usr",
+    "make_tracker",
+    "roots_camera_to_world",
+    "sequence_length_and_rate",
+    "track_mot",
+    "usr_to_ltwh",
+]
