@@ -8,6 +8,8 @@ PIP    := $(BIN)/python -m pip
 # of that version pulls a multi-GB CUDA build; PyTorch's CPU index adds `torch==X+cpu`, which pip
 # prefers (a local version sorts above the plain one). The constraints file then keeps every
 # later install on that torch. `make TORCH_INDEX= ...` skips the extra index (offline mirrors).
+# One retry only: where that index is unreachable (a closed network with a local CPU wheel), pip
+# falls back at once instead of backing off for every one of torch's dependencies.
 TORCH_INDEX ?= https://download.pytorch.org/whl/cpu
 PIN    := -c constraints-cpu.txt
 DATA   ?= data_samples
@@ -21,7 +23,7 @@ $(BIN)/python:
 	$(PIP) install -q --upgrade pip
 
 $(VENV)/.installed: $(BIN)/python pyproject.toml constraints-cpu.txt
-	$(PIP) install -q $(PIN) $(if $(TORCH_INDEX),--extra-index-url $(TORCH_INDEX)) torch
+	$(PIP) install -q $(PIN) $(if $(TORCH_INDEX),--retries 1 --extra-index-url $(TORCH_INDEX)) torch
 	$(PIP) install -q $(PIN) -e .
 	touch $@
 
