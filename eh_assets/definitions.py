@@ -9,11 +9,14 @@ import dagster as dg
 
 import eh_assets.assets
 from eh_assets.assets._clip_asset import PRODUCT_IO_MANAGER_KEY
+from eh_assets.automation import automation_sensor, with_upstream_automation
 from eh_assets.io_manager import ProductIOManager
 from eh_assets.resources import data_root_resource, storage_resource
+from eh_assets.schedules import reannotate_schedule
 from eh_assets.sensors import annotate_clip_job, clip_folder_sensor
 
-ASSETS = dg.load_assets_from_package_module(eh_assets.assets)
+# Downstream assets re-materialize when their upstream does (eh_assets/automation.py).
+ASSETS = with_upstream_automation(dg.load_assets_from_package_module(eh_assets.assets))
 ASSET_CHECKS = dg.load_asset_checks_from_package_module(eh_assets.assets)
 
 
@@ -31,6 +34,7 @@ defs = dg.Definitions(
     assets=ASSETS,
     asset_checks=ASSET_CHECKS,
     jobs=[annotate_clip_job],
-    sensors=[clip_folder_sensor],
+    sensors=[clip_folder_sensor, automation_sensor],
+    schedules=[reannotate_schedule],
     resources=build_resources(),
 )

@@ -35,7 +35,7 @@ def test_eh_is_an_installed_console_command():
     assert entry.load() is app, "run `make test` (it installs the project) or `pip install -e .`"
     proc = subprocess.run([sys.executable, "-m", "eh_assets.cli", "--help"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0
-    for command in ("annotate", "ui", "synth", "eval", "track"):
+    for command in ("annotate", "ui", "synth", "backfill", "eval", "track"):
         assert command in proc.stdout
 
 

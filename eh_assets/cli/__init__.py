@@ -6,6 +6,7 @@ from __future__ import annotations
 import typer
 
 from eh_assets.cli.annotate import annotate
+from eh_assets.cli.backfill import backfill
 from eh_assets.cli.evaluate import eval_app
 from eh_assets.cli.synth import synth
 from eh_assets.cli.track import track_app
@@ -21,6 +22,7 @@ app = typer.Typer(
 app.command()(annotate)
 app.command()(ui)
 app.command()(synth)
+app.command()(backfill)
 app.add_typer(eval_app, name="eval")
 app.add_typer(track_app, name="track")
 

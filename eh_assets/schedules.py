@@ -1,0 +1,170 @@
+"""``reannotate_stale_clips``: the nightly re-annotation schedule.
+
+Each tick looks at every registered clip (``clips`` partition) and asks Dagster's staleness
+resolver — the one behind the UI's "Stale" / "Missing" badges — which annotation assets of that
+clip are **missing** or **stale**: materialized with another ``code_version`` than the current
+code, or from upstream data that has changed since (an upstream asset rematerialized with a new
+data version). One run per clip with something to redo, selecting only those assets; a clip
+that is fresh gets no run, and a clip with a run already queued or running is left to it.
+
+Cron: ``$EH_REANNOTATE_CRON`` (read when the code location loads, as a schedule's cron is part
+of its definition), default nightly ``0 3 * * *`` in ``$EH_REANNOTATE_TIMEZONE`` (default UTC).
+"""
+
+# No `from __future__ import annotations`: Dagster inspects the context annotation.
+
+import os
+from collections.abc import Iterable, Sequence
+
+import dagster as dg
+from dagster._core.definitions.data_version import CachingStaleStatusResolver, StaleStatus
+from dagster._core.loader import LoadingContext
+from dagster._utils.schedules import is_valid_cron_string
+
+from eh_assets.assets._clip_asset import ANNOTATION_GROUP
+from eh_assets.partitions import CLIPS, clips_partitions
+from eh_assets.sensors import annotate_clip_job
+
+REANNOTATE_CRON_ENV = "EH_REANNOTATE_CRON"
+REANNOTATE_TIMEZONE_ENV = "EH_REANNOTATE_TIMEZONE"
+DEFAULT_REANNOTATE_CRON = "0 3 * * *"
+SCHEDULE_NAME = "reannotate_stale_clips"
+REASON_TAG = "eh/reannotate"
+
+_REDO = (StaleStatus.STALE, StaleStatus.MISSING)
+_ACTIVE = [
+    dg.DagsterRunStatus.QUEUED,
+    dg.DagsterRunStatus.NOT_STARTED,
+    dg.DagsterRunStatus.STARTING,
+    dg.DagsterRunStatus.STARTED,
+]
+
+
+def reannotate_cron(value: str | None = None) -> str:
+    """The cron of the schedule: ``value``, else ``$EH_REANNOTATE_CRON``, else nightly at 03:00."""
+    cron = (value if value is not None else os.environ.get(REANNOTATE_CRON_ENV, "")).strip() or DEFAULT_REANNOTATE_CRON
+    if not is_valid_cron_string(cron):
+        raise ValueError(f"${REANNOTATE_CRON_ENV}={cron!r}: not a cron string (e.g. '0 3 * * *')")
+    return cron
+
+
+class _TickLoadingContext(LoadingContext):
+    """The batch-loading scope the staleness resolver asks for: one schedule tick."""
+
+    def __init__(self, instance: dg.DagsterInstance):
+        self._instance = instance
+        self._loaders: dict = {}
+
+    @property
+    def instance(self) -> dg.DagsterInstance:
+        return self._instance
+
+    @property
+    def loaders(self) -> dict:
+        return self._loaders
+
+
+def annotation_keys(asset_graph) -> list[dg.AssetKey]:
+    """The per-clip annotation assets of the graph (what ``annotate_clip`` materializes)."""
+    return sorted(
+        (
+            node.key
+            for node in asset_graph.asset_nodes
+            if node.group_name == ANNOTATION_GROUP and node.partitions_def == clips_partitions
+            and node.is_materializable
+        ),
+        key=lambda k: k.to_user_string(),
+    )
+
+
+def stale_assets_by_clip(
+    instance: dg.DagsterInstance, asset_graph, keys: Sequence[dg.AssetKey], clips: Iterable[str]
+) -> dict[str, list[dg.AssetKey]]:
+    """Clip -> the assets of ``keys`` that are missing or stale for it (clips with none left out)."""
+    resolver = CachingStaleStatusResolver(instance, asset_graph, _TickLoadingContext(instance))
+    wanted = set(keys)
+    ordered = [k for k in asset_graph.toposorted_asset_keys if k in wanted]  # parents first
+    stale: dict[str, list[dg.AssetKey]] = {}
+    for clip in clips:
+        redo: list[dg.AssetKey] = []
+        for key in ordered:
+            parents = [p for p in asset_graph.get(key).parent_keys if p in wanted]
+            if (
+                resolver.get_status(key, clip) in _REDO
+                or any(p in redo for p in parents)  # its input is about to change
+                or _newer_upstream(instance, key, parents, clip)
+            ):
+                redo.append(key)
+        if redo:
+            stale[clip] = redo
+    return stale
+
+
+def _latest_storage_id(instance: dg.DagsterInstance, key: dg.AssetKey, clip: str) -> int | None:
+    records = instance.fetch_materializations(
+        dg.AssetRecordsFilter(asset_key=key, asset_partitions=[clip]), limit=1
+    ).records
+    return records[0].storage_id if records else None
+
+
+def _newer_upstream(instance: dg.DagsterInstance, key: dg.AssetKey, parents: Sequence[dg.AssetKey], clip: str) -> bool:
+    """An input rematerialized after ``key`` was. Dagster's resolver alone misses this when the
+    input's *data version* did not change: an asset that reports none gets a logical version
+    from its code version and inputs, identical on every rematerialization of a root asset such
+    as ``clip_manifest``, even when the capture folder it reads has changed."""
+    own = _latest_storage_id(instance, key, clip)
+    if own is None:
+        return False  # missing: the resolver has said so already
+    return any((_latest_storage_id(instance, p, clip) or -1) > own for p in parents)
+
+
+def _clips_with_active_runs(instance: dg.DagsterInstance, clips: Iterable[str]) -> set[str]:
+    busy = set()
+    for clip in clips:
+        runs = instance.get_run_records(
+            dg.RunsFilter(statuses=_ACTIVE, tags={"dagster/partition": clip}), limit=1
+        )
+        if runs:
+            busy.add(clip)
+    return busy
+
+
+def build_reannotate_schedule(cron: str | None = None) -> dg.ScheduleDefinition:
+    """The schedule, with ``cron`` (default: :func:`reannotate_cron`)."""
+
+    @dg.schedule(
+        name=SCHEDULE_NAME,
+        cron_schedule=reannotate_cron(cron),
+        execution_timezone=os.environ.get(REANNOTATE_TIMEZONE_ENV) or "UTC",
+        job=annotate_clip_job,
+        default_status=dg.DefaultScheduleStatus.RUNNING,
+        description="Re-annotates every clip whose annotation assets are missing or stale "
+        "(code version or upstream data changed); fresh clips get no run.",
+    )
+    def reannotate_stale_clips(context: dg.ScheduleEvaluationContext):
+        asset_graph = context.repository_def.asset_graph
+        clips = sorted(context.instance.get_dynamic_partitions(CLIPS))
+        if not clips:
+            return dg.SkipReason("no clips registered")
+        stale = stale_assets_by_clip(context.instance, asset_graph, annotation_keys(asset_graph), clips)
+        busy = _clips_with_active_runs(context.instance, stale)
+        todo = {clip: keys for clip, keys in stale.items() if clip not in busy}
+        if not todo:
+            why = f"; {len(busy)} clip(s) already have a run in flight" if busy else ""
+            return dg.SkipReason(f"all {len(clips)} clip(s) fresh{why}")
+        tick = context.scheduled_execution_time.isoformat() if context.scheduled_execution_time else "manual"
+        return [
+            dg.RunRequest(
+                # One request per clip and tick: a retried tick does not launch it twice.
+                run_key=f"{clip}@{tick}",
+                partition_key=clip,
+                asset_selection=keys,
+                tags={REASON_TAG: ",".join(k.to_user_string() for k in keys)},
+            )
+            for clip, keys in todo.items()
+        ]
+
+    return reannotate_stale_clips
+
+
+reannotate_schedule = build_reannotate_schedule()

@@ -1,0 +1,171 @@
+"""The Postgres instance variant (dagster-postgres.yaml): a throwaway local PostgreSQL server on
+loopback, both clips materialized *in parallel* with the multiprocess executor against it, every
+partition materialized and no lock / serialization errors.
+
+Skipped, with the reason, where the PostgreSQL server binaries (Debian's ``postgresql`` package,
+which .ci/run installs) or dagster-postgres are missing.
+"""
+
+from __future__ import annotations
+
+import glob
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import dagster as dg
+import pytest
+from capture_factory import write_capture
+from dagster_server import free_port
+
+from eh_assets.partitions import CLIPS as CLIPS_DEF
+
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
+CLIPS = ("tagging_s01", "fencing_s02")
+RUN_TIMEOUT_S = 240
+LOCK_ERRORS = ("deadlock", "could not serialize", "database is locked", "lock timeout", "LockNotAvailable")
+
+
+def _pg_bin(name: str) -> str | None:
+    """A PostgreSQL server binary: PATH, else Debian's /usr/lib/postgresql/<version>/bin."""
+    found = shutil.which(name)
+    if found:
+        return found
+    candidates = sorted(glob.glob(f"/usr/lib/postgresql/*/bin/{name}"))
+    return candidates[-1] if candidates else None
+
+
+class LocalPostgres:
+    """initdb + pg_ctl in a temporary folder, on 127.0.0.1:<free port>, password auth.
+
+    As root (CI) the server runs as the ``postgres`` user that Debian's package creates:
+    PostgreSQL refuses to run as root.
+    """
+
+    user, password, db = "eh", "eh-test-password", "dagster"
+
+    def __init__(self) -> None:
+        self.initdb, self.pg_ctl = _pg_bin("initdb"), _pg_bin("pg_ctl")
+        self.port = free_port()
+        self.folder = Path(tempfile.mkdtemp(prefix="eh-pg-", dir="/tmp"))
+        self.as_user: list[str] = []
+        if os.geteuid() == 0:
+            self.as_user = ["runuser", "-u", "postgres", "--"]
+            shutil.chown(self.folder, "postgres")
+
+    def _run(self, *args: str) -> None:
+        proc = subprocess.run([*self.as_user, *args], capture_output=True, text=True, timeout=120)
+        if proc.returncode:
+            raise RuntimeError(f"{' '.join(args)} failed ({proc.returncode}): {proc.stdout}{proc.stderr}")
+
+    def start(self) -> None:
+        pwfile = self.folder / "pw"
+        pwfile.write_text(self.password + "\n")
+        if self.as_user:
+            shutil.chown(pwfile, "postgres")
+        data = self.folder / "data"
+        self._run(self.initdb, "-D", str(data), "-U", self.user, f"--pwfile={pwfile}",
+                  "--auth=scram-sha-256", "-E", "UTF8", "--no-sync")
+        options = f"-p {self.port} -c listen_addresses=127.0.0.1 -k {self.folder} -c fsync=off"
+        self._run(self.pg_ctl, "-D", str(data), "-o", options, "-l", str(self.folder / "server.log"), "-w", "start")
+        import psycopg2
+
+        conn = psycopg2.connect(host="127.0.0.1", port=self.port, user=self.user, password=self.password,
+                                dbname="postgres")
+        try:
+            conn.autocommit = True  # CREATE DATABASE refuses to run inside a transaction
+            conn.cursor().execute(f"CREATE DATABASE {self.db}")
+        finally:
+            conn.close()
+
+    def stop(self) -> None:
+        try:
+            if (self.folder / "data" / "postmaster.pid").exists():
+                self._run(self.pg_ctl, "-D", str(self.folder / "data"), "-m", "fast", "-w", "stop")
+        finally:
+            shutil.rmtree(self.folder, ignore_errors=True)
+
+    def env(self) -> dict[str, str]:
+        return {"EH_PG_HOST": "127.0.0.1", "EH_PG_PORT": str(self.port), "EH_PG_DB": self.db,
+                "EH_PG_USER": self.user, "EH_PG_PASSWORD": self.password}
+
+
+@pytest.fixture
+def postgres():
+    pytest.importorskip("dagster_postgres", reason="dagster-postgres is not installed (pip install -e '.[dev]')")
+    server = LocalPostgres()
+    if not (server.initdb and server.pg_ctl):
+        pytest.skip("PostgreSQL server binaries (initdb, pg_ctl) not found: apt-get install postgresql")
+    if server.as_user and shutil.which("runuser") is None:
+        pytest.skip("running as root without runuser: cannot start PostgreSQL as the postgres user")
+    try:
+        server.start()
+    except (RuntimeError, KeyError, LookupError) as exc:  # KeyError/LookupError: no postgres user
+        server.stop()
+        pytest.skip(f"cannot start a local PostgreSQL server: {exc}")
+    except BaseException:
+        server.stop()
+        raise
+    try:
+        yield server
+    finally:
+        server.stop()
+
+
+def test_parallel_multiprocess_backfill_on_postgres(tmp_path, postgres, monkeypatch):
+    home, data, storage = tmp_path / "home", tmp_path / "data", tmp_path / "storage"
+    home.mkdir()
+    shutil.copyfile(PROJECT_ROOT / "dagster-postgres.yaml", home / "dagster.yaml")
+    for clip in CLIPS:
+        write_capture(data / clip)
+    env = {**os.environ, **postgres.env(), "DAGSTER_HOME": str(home), "EH_DATA_ROOT": str(data),
+           "EH_STORAGE_ROOT": str(storage)}
+    for name, value in env.items():
+        monkeypatch.setenv(name, value)
+
+    with dg.DagsterInstance.get() as instance:
+        assert type(instance.run_storage).__name__ == "PostgresRunStorage"
+        assert type(instance.event_log_storage).__name__ == "PostgresEventLogStorage"
+        instance.add_dynamic_partitions(CLIPS_DEF, list(CLIPS))
+
+    # Both clips at once, each run with the multiprocess executor (the default of an asset job
+    # run from the CLI): two run processes and their step processes write to one database.
+    logs = {clip: tmp_path / f"{clip}.log" for clip in CLIPS}
+    procs = {}
+    for clip in CLIPS:
+        with logs[clip].open("w") as out:
+            procs[clip] = subprocess.Popen(
+                [sys.executable, "-m", "dagster", "asset", "materialize", "-m", "eh_assets.definitions",
+                 "--select", "clip_manifest", "--partition", clip],
+                cwd=PROJECT_ROOT, env=env, stdout=out, stderr=subprocess.STDOUT,
+            )
+    deadline = time.monotonic() + RUN_TIMEOUT_S
+    for clip, proc in procs.items():
+        try:
+            proc.wait(timeout=max(1.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            pytest.fail(f"{clip}: not done after {RUN_TIMEOUT_S} s:\n{logs[clip].read_text()[-3000:]}")
+        assert proc.returncode == 0, logs[clip].read_text()[-3000:]
+    text = "\n".join(log.read_text() for log in logs.values())
+    assert not [e for e in LOCK_ERRORS if e.lower() in text.lower()], text[-3000:]
+
+    with dg.DagsterInstance.get() as instance:
+        runs = instance.get_run_records()
+        assert len(runs) == 2 and {r.dagster_run.status for r in runs} == {dg.DagsterRunStatus.SUCCESS}
+        assert {r.dagster_run.tags["dagster/partition"] for r in runs} == set(CLIPS)
+        started = [r.start_time for r in runs]
+        ended = [r.end_time for r in runs]
+        assert max(started) < min(ended), "the two runs did not overlap: nothing ran in parallel"
+        for record in runs:
+            events = instance.all_logs(record.dagster_run.run_id)
+            assert any(e.dagster_event and e.dagster_event.event_type_value == "STEP_WORKER_STARTED"
+                       for e in events), "not the multiprocess executor (no step worker process)"
+        materialized = instance.fetch_materializations(dg.AssetKey("clip_manifest"), limit=10).records
+        assert sorted(r.partition_key for r in materialized) == sorted(CLIPS)
+    for clip in CLIPS:
+        assert (storage / "clip_manifest" / f"{clip}.parquet").is_file()
