@@ -1,4 +1,4 @@
-"""Write small, valid, geometrically consistent captures for tests (and the placeholder clip).
+"""Write small, valid, geometrically consistent captures for tests.
 
 Usage in a test (pytest puts ``tests/`` on ``sys.path``)::
 
@@ -17,7 +17,7 @@ head height (1.6 m) and 0.5 m/s, turning slowly (0.2 rad/s yaw); a 5x5 floor gri
 drawn into the exo images and forms the COLMAP points. Frame ``f`` is at time
 ``(f - first_frame) / fps`` s; MPS tracking time is that time in microseconds.
 
-Regenerate the placeholder clip with ``python tests/capture_factory.py data_samples/placeholder_tagging``.
+Write one by hand with ``python tests/capture_factory.py OUT_DIR``.
 """
 
 from __future__ import annotations
