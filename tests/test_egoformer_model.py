@@ -1,0 +1,100 @@
+"""EgoFormer modules: ViT encoder, decoders, the full model's shapes and gradients, config validation."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from eh_models.config import EgoFormerConfig, paper_config, scaled_milestones, tiny_config
+from eh_models.dataset import SyntheticEgoFormerDataset, validate_sample
+from eh_models.egoformer import EgoFormer
+from eh_models.losses import EgoFormerLoss
+from eh_models.vit import ViTEncoder, resize_pos_embed
+
+torch.set_num_threads(1)
+
+
+def _batch(config, n=3, seed=0):
+    ds = SyntheticEgoFormerDataset(config, n, seed=seed)
+    return torch.utils.data.default_collate([ds[i] for i in range(n)])
+
+
+def test_vit_encoder_shapes():
+    enc = ViTEncoder((64, 48), patch_size=16, embed_dim=32, depth=1, num_heads=2)
+    out = enc(torch.randn(2, 3, 64, 48))
+    assert out.shape == (2, 32, 4, 3)
+    with pytest.raises(ValueError, match="multiple of patch"):
+        enc(torch.randn(2, 3, 60, 48))
+
+
+def test_resize_pos_embed():
+    pe = torch.randn(1, 1 + 14 * 14, 8)
+    assert resize_pos_embed(pe, (14, 14)) is pe
+    out = resize_pos_embed(pe, (16, 12))
+    assert out.shape == (1, 1 + 16 * 12, 8)
+    assert torch.equal(out[:, 0], pe[:, 0])  # cls position untouched
+    # Bicubic interpolation reproduces a constant field (weights sum to 1): float32, 1e-5.
+    const = torch.ones(1, 1 + 16, 4) * 0.7
+    assert torch.allclose(resize_pos_embed(const, (6, 3)), torch.full((1, 19, 4), 0.7), atol=1e-5)
+    with pytest.raises(ValueError, match="not a square grid"):
+        resize_pos_embed(torch.randn(1, 1 + 12, 8), (4, 4))
+
+
+def test_egoformer_shapes_and_every_parameter_gets_a_gradient():
+    config = tiny_config()
+    torch.manual_seed(0)
+    model = EgoFormer(config)
+    batch = _batch(config)
+    out = model(batch["rgb"], batch["left"], batch["right"], batch["mask"], batch["crop"])
+    assert out.bev.shape == (3, config.bev_bins_rho, config.bev_bins_phi)
+    assert out.body.shape == (3, config.num_body_params)
+    assert out.pose.shape == (3, 17, *config.heatmap_size)
+    terms = EgoFormerLoss(config)(out, batch)
+    assert set(terms) == {"bev", "body", "pose", "total"}
+    expected_total = config.weight_bev * terms["bev"] + config.weight_body * terms["body"] + config.weight_pose * terms["pose"]
+    assert torch.allclose(terms["total"], expected_total)
+    terms["total"].backward()
+    no_grad = [n for n, p in model.named_parameters() if p.grad is None or not torch.isfinite(p.grad).all()]
+    # Every module is used: left/right encoders, mask embedding, fusion and all three decoders.
+    assert no_grad == []
+    assert model.encoders["left"].patch_embed.proj.weight.grad.abs().sum() > 0
+    assert model.mask_embed.proj.weight.grad.abs().sum() > 0
+
+
+def test_mask_changes_the_bev_but_not_the_pose():
+    config = tiny_config()
+    torch.manual_seed(0)
+    model = EgoFormer(config).eval()
+    b = _batch(config, 2)
+    with torch.no_grad():
+        a = model(b["rgb"], b["left"], b["right"], b["mask"], b["crop"])
+        c = model(b["rgb"], b["left"], b["right"], torch.zeros_like(b["mask"]), b["crop"])
+    assert (a.bev - c.bev).abs().max() > 1e-4
+    # Pose comes from the crop encoding only (paper: instance features only), so exactly equal.
+    assert torch.equal(a.pose, c.pose)
+
+
+def test_synthetic_samples_are_valid_and_deterministic():
+    config = tiny_config()
+    a, b, other = (SyntheticEgoFormerDataset(config, 4, seed=s) for s in (3, 3, 4))
+    for i in range(4):
+        validate_sample(a[i], config)
+        assert all(torch.equal(a[i][k], b[i][k]) for k in a[i])
+    assert not torch.equal(a[0]["rgb"], other[0]["rgb"])
+    bad = dict(a[0], bev=torch.zeros(3, 3))
+    with pytest.raises(ValueError, match="'bev' has shape"):
+        validate_sample(bad, config, source="clip x frame 3")
+
+
+def test_configs():
+    assert scaled_milestones(210) == (170, 200)
+    paper = paper_config()
+    assert (paper.image_height, paper.image_width, paper.lr, paper.epochs, paper.lr_milestones) == (256, 192, 5e-4, 210, (170, 200))
+    assert paper.grid == (16, 12) and paper.heatmap_size == (64, 48)
+    tiny = tiny_config(epochs=6)
+    assert tiny.lr_milestones == scaled_milestones(6)
+    assert EgoFormerConfig.from_dict(tiny.to_dict()) == tiny
+    with pytest.raises(ValueError, match="multiple of patch"):
+        tiny_config(image_height=60)
+    with pytest.raises(ValueError, match="unknown EgoFormerConfig fields"):
+        EgoFormerConfig.from_dict({"depht": 3})
