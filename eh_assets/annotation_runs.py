@@ -26,21 +26,34 @@ class Outcome:
 
     asset: str
     clip: str
-    status: str  # "materialized", "failed", "skipped" (upstream failed); checks: "passed"/"failed"
+    # assets: "materialized", "failed", "skipped" (upstream failed);
+    # checks: "passed", "warned" (failed at WARN severity: reported, not a failure), "failed"
+    status: str
     figures: dict[str, float | int]
     error: str = ""
 
     @property
     def ok(self) -> bool:
-        return self.status in ("materialized", "passed")
+        return self.status in ("materialized", "passed", "warned")
 
 
-def annotation_assets() -> list[dg.AssetsDefinition]:
-    """Every asset and asset check of the ``annotation`` group (all partitioned by clip)."""
+def annotation_assets(only: Sequence[str] = ()) -> list[dg.AssetsDefinition]:
+    """Every asset and asset check of the ``annotation`` group (all partitioned by clip).
+
+    ``only``: asset names; then just those assets and everything upstream of them (with checks).
+    Raises ValueError naming an unknown asset.
+    """
     picked = [
         a for a in ASSETS
         if isinstance(a, dg.AssetsDefinition) and ANNOTATION_GROUP in a.group_names_by_key.values()
     ]
+    if only:
+        known = {k.to_user_string() for a in picked for k in a.keys}
+        unknown = sorted(set(only) - known)
+        if unknown:
+            raise ValueError(f"unknown asset(s) {unknown}; annotation assets: {', '.join(sorted(known))}")
+        wanted = dg.AssetSelection.assets(*only).upstream().resolve(picked)
+        picked = [a for a in picked if set(a.keys) & wanted]
     picked_keys = {k for a in picked for k in a.keys}
     checks = [c for c in ASSET_CHECKS if {k.asset_key for k in c.check_keys} <= picked_keys]
     return picked + checks
@@ -88,8 +101,10 @@ def annotate_clips(
     clips: Sequence[str],
     storage_root: Path | None = None,
     log_level: str = "CRITICAL",
+    only: Sequence[str] = (),
 ) -> list[Outcome]:
-    """Register ``clips`` (partition keys) and materialize the annotation assets for each one.
+    """Register ``clips`` (partition keys) and materialize the annotation assets for each one
+    (``only``: just these assets and their upstream, see :func:`annotation_assets`).
 
     One in-process run per clip; a failure in one clip does not stop the others. Dagster's own
     log goes to the console at ``log_level`` (CRITICAL: only this command's summary is printed).
@@ -98,7 +113,7 @@ def annotate_clips(
     new = [c for c in clips if c not in known]
     if new:
         instance.add_dynamic_partitions(CLIPS, new)
-    assets = annotation_assets()
+    assets = annotation_assets(only)
     resources = build_resources(data_root=data_root, storage_root=storage_root)
     run_config = {"loggers": {"console": {"config": {"log_level": log_level}}}}
     outcomes: list[Outcome] = []
@@ -138,7 +153,9 @@ def _outcomes(result: dg.ExecuteInProcessResult, assets: list[dg.AssetsDefinitio
             name = f"{ck.asset_key.to_user_string()}:{ck.name}"
             ev = checks.get(ck)
             if ev is not None:
-                out.append(Outcome(name, clip, "passed" if ev.passed else "failed", _figures(ev.metadata),
+                status = "passed" if ev.passed else (
+                    "warned" if ev.severity == dg.AssetCheckSeverity.WARN else "failed")
+                out.append(Outcome(name, clip, status, _figures(ev.metadata),
                                    "" if ev.passed else f"check failed ({ev.severity.value})"))
             elif step_error is not None:
                 out.append(Outcome(name, clip, "failed", {}, step_error))
@@ -188,8 +205,10 @@ def format_summary(outcomes: Sequence[Outcome]) -> str:
     lines.append("  ".join("-" * w for w in widths) + "  " + "-" * len(header[3]))
     lines += ["  ".join(str(c).ljust(w) for c, w in zip(r, widths)) + "  " + r[3] for r in rows]
     errors = [o for o in outcomes if o.status == "failed"]
-    if errors:
+    warnings = [o for o in outcomes if o.status == "warned"]
+    if errors or warnings:
         lines.append("")
+        lines += [f"warning: {o.asset} [{o.clip}]: {o.error}" for o in warnings]
         lines += [f"error: {o.asset} [{o.clip}]: {o.error}" for o in errors]
     ok = sum(o.ok for o in outcomes)
     lines.append(f"\n{ok}/{len(outcomes)} succeeded over {len({o.clip for o in outcomes})} clip(s)")

@@ -40,7 +40,8 @@ def test_eh_is_an_installed_console_command():
 
 
 def test_annotate_registers_materializes_and_summarizes(env):
-    result = runner.invoke(app, ["annotate", str(env / "data")])
+    # The factory's captures carry no detector output, so this drives the CLI over clip_manifest alone.
+    result = runner.invoke(app, ["annotate", str(env / "data"), "--asset", "clip_manifest"])
     assert result.exit_code == 0, result.output
     lines = result.output.splitlines()
     rows = [line.split() for line in lines if line.startswith("clip_manifest")]
@@ -54,7 +55,8 @@ def test_annotate_registers_materializes_and_summarizes(env):
         assert sorted(instance.get_dynamic_partitions(CLIPS)) == ["tagging-clip_a", "tagging-clip_b"]
         done = instance.get_materialized_partitions(dg.AssetKey("clip_manifest"))
         assert done == {"tagging-clip_a", "tagging-clip_b"}
-    again = runner.invoke(app, ["annotate", str(env / "data"), "--clip", "clip_b"])  # folder name works too
+    assert "camera_poses" not in result.output  # downstream of clip_manifest: not selected
+    again = runner.invoke(app, ["annotate", str(env / "data"), "--clip", "clip_b", "-a", "clip_manifest"])  # folder name works too
     assert again.exit_code == 0, again.output
     assert [line.split()[1] for line in again.output.splitlines() if line.startswith("clip_manifest")] == ["tagging-clip_b"]
 
@@ -62,7 +64,7 @@ def test_annotate_registers_materializes_and_summarizes(env):
 def test_annotate_failure_is_reported_without_a_traceback(env):
     bad = env / "data" / "tagging" / "clip_b" / "ego" / "aria01" / "calib" / "00002.txt"
     bad.write_text("header\n1 2 3\n")
-    result = runner.invoke(app, ["annotate", str(env / "data")])
+    result = runner.invoke(app, ["annotate", str(env / "data"), "--asset", "clip_manifest"])
     assert result.exit_code == 1, result.output
     assert "Traceback" not in result.output
     statuses = {line.split()[1]: line.split()[2] for line in result.output.splitlines() if line.startswith("clip_manifest")}
@@ -76,6 +78,7 @@ def test_annotate_failure_is_reported_without_a_traceback(env):
     [
         (["annotate", "{tmp}/nowhere"], "{tmp}/nowhere: data root not found"),
         (["annotate", "{tmp}/data", "--clip", "no_such_clip"], "no clip (or several) for ['no_such_clip'] here"),
+        (["annotate", "{tmp}/data", "--asset", "no_such_asset"], "unknown asset(s) ['no_such_asset']"),
     ],
 )
 def test_annotate_bad_input_exits_2_with_a_clear_message(env, args, message):
@@ -98,3 +101,18 @@ def test_synth_passes_its_options_to_the_simulator(tmp_path):
     assert result.exit_code == 2, result.output
     assert "error: people must be 2-4" in result.output and "Traceback" not in result.output
     assert not (tmp_path / "c").exists()
+
+
+def test_a_warn_check_is_reported_but_does_not_fail_the_run():
+    from eh_assets.annotation_runs import Outcome, format_summary
+
+    outcomes = [
+        Outcome("boxes_2d", "c", "materialized", {"boxes": 10}),
+        Outcome("boxes_2d:detector_coverage", "c", "warned", {"coverage": 0.4}, "check failed (WARN)"),
+        Outcome("boxes_2d:gt_mean_iou", "c", "failed", {}, "check failed (ERROR)"),
+    ]
+    assert [o.ok for o in outcomes] == [True, True, False]
+    text = format_summary(outcomes)
+    assert "warning: boxes_2d:detector_coverage [c]: check failed (WARN)" in text
+    assert "error: boxes_2d:gt_mean_iou [c]: check failed (ERROR)" in text
+    assert "coverage=0.4" in text and "2/3 succeeded" in text

@@ -22,15 +22,20 @@ def annotate(
     storage_root: Annotated[
         Path | None, typer.Option(help="Where products go. Default: $EH_STORAGE_ROOT, else .dagster/storage.")
     ] = None,
+    asset: Annotated[
+        list[str] | None,
+        typer.Option("--asset", "-a", help="Only this asset and what it needs upstream; repeatable."),
+    ] = None,
     verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Show Dagster's run log.")] = False,
 ) -> None:
     """Annotate every clip under DATA_ROOT: register partitions, materialize all assets, print a summary.
 
-    Exits 1 if any asset failed, 2 for a bad data root or --clip.
+    Exits 1 if any asset failed (or a check failed at ERROR severity; WARN checks are listed but
+    do not fail the run), 2 for a bad data root, --clip or --asset.
     """
     import dagster as dg
 
-    from eh_assets.annotation_runs import annotate_clips, find_clips, format_summary
+    from eh_assets.annotation_runs import annotate_clips, annotation_assets, find_clips, format_summary
     from eh_assets.instance import ensure_pools, prepare_dagster_home
     from eh_assets.paths import resolve_path
     from eh_assets.resources import data_root_resource
@@ -38,8 +43,9 @@ def annotate(
 
     root = resolve_path(data_root) if data_root is not None else data_root_resource().resolved()
     try:
+        annotation_assets(asset or ())  # an unknown --asset fails here, before anything is touched
         clips = find_clips(root, clip or ())
-    except CaptureFormatError as exc:
+    except (CaptureFormatError, ValueError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
     try:
@@ -56,6 +62,7 @@ def annotate(
             list(clips),
             storage_root=resolve_path(storage_root) if storage_root is not None else None,
             log_level="INFO" if verbose else "CRITICAL",
+            only=asset or (),
         )
     typer.echo(format_summary(outcomes))
     if not all(o.ok for o in outcomes):
