@@ -52,6 +52,7 @@ def fit_ground_plane(
     max_tilt_deg: float = 30.0,
     min_inliers: int = 50,
     trim: bool = True,
+    max_below_fraction: float | None = 0.02,
 ) -> GroundPlane:
     """RANSAC plane through 3-point samples, refit by least squares on the inliers.
 
@@ -69,11 +70,20 @@ def fit_ground_plane(
             ``max_tilt_deg`` of it count, so a wall cannot win, and the normal points along it.
         max_tilt_deg: see ``up``.
         min_inliers: fewer inliers than this is no ground at all.
-        trim: refit once more on the inliers within 3 robust sigmas (see the code); False gives
-            the official code's plain least-squares fit on the RANSAC inliers.
+        trim: refit on the points within 1/2, then 1/4 of ``threshold`` of the current plane,
+            until stable (see the code); False gives the official code's plain least-squares
+            fit on the RANSAC inliers.
+        max_below_fraction: with ``up`` only: the ground supports the scene, so a plane with more
+            than this fraction of the points more than ``threshold`` below it is no ground (a
+            table-height band with the floor under it, a plane tilted through the walls). 0.02
+            leaves room for SfM outliers (0.2-0.8% below the floor on the sample clips); None
+            turns the rule off. With ``up`` the hypotheses also include one horizontal plane
+            (normal ``up``) through each of ``iterations`` sampled points, and hypotheses are
+            scored MSAC-style (truncated quadratic), so a tight floor beats a band that only
+            just contains it.
     Raises:
         GroundPlaneError: fewer than 3 finite points, all points collinear, or no plane (within
-            the tilt limit) with ``min_inliers`` inliers.
+            the tilt limit, with the support rule) with ``min_inliers`` inliers.
     """
     pts = np.asarray(points, dtype=float)
     if pts.ndim != 2 or pts.shape[1] != 3:
@@ -101,19 +111,47 @@ def fit_ground_plane(
     if up is not None:
         cos_tilt = np.abs(normals @ up)
         valid &= cos_tilt >= np.cos(np.radians(max_tilt_deg))
+        # Normals along up, so "below" is a signed distance < -threshold.
+        normals *= np.where(normals @ up < 0, -1.0, 1.0)[:, None]
+        # Gravity is known (VIO): horizontal planes through single points find a sparse floor
+        # that 3-point samples rarely hit (100 floor points of 1157: p = 6e-4 per sample).
+        heights_at = pts[rng.permutation(len(pts))[:iterations]]
+        normals = np.concatenate([normals, np.broadcast_to(up, heights_at.shape)])
+        p0 = np.concatenate([p0, heights_at])
+        valid = np.concatenate([valid, np.ones(len(heights_at), bool)])
     offsets = -np.einsum("bi,bi->b", normals, p0)
+    max_below = None
+    if up is not None and max_below_fraction is not None:
+        max_below = max_below_fraction * len(pts)
 
-    best_count, best = -1, None
+    best_score, best_count, best = -1.0, -1, None
+    supported_any = False
     chunk = max(1, 4_000_000 // len(pts))
-    for start in range(0, iterations, chunk):
+    for start in range(0, len(normals), chunk):
         sl = slice(start, start + chunk)
-        inl = (np.abs(normals[sl] @ pts.T + offsets[sl, None]) < threshold) & valid[sl, None]
+        dist = normals[sl] @ pts.T + offsets[sl, None]
+        inl = (np.abs(dist) < threshold) & valid[sl, None]
         counts = inl.sum(axis=1)
-        k = int(np.argmax(counts))
-        if counts[k] > best_count:
-            best_count, best = int(counts[k]), inl[k]
-    if best_count < max(min_inliers, 3):
+        ok = valid[sl].copy()
+        if max_below is not None:
+            ok &= (dist < -threshold).sum(axis=1) <= max_below
+        supported_any |= bool(ok.any())
+        if up is not None:
+            # MSAC (truncated quadratic): points near the plane count more, so the plane sits on
+            # the dense floor, not as high as the band allows over the walls' uniform spread.
+            score = np.where(inl, 1.0 - (dist / threshold) ** 2, 0.0).sum(axis=1)
+        else:
+            score = counts.astype(float)  # the official code's inlier count
+        score = np.where(ok, score, -1.0)
+        k = int(np.argmax(score))
+        if score[k] > best_score:
+            best_score, best_count, best = float(score[k]), int(counts[k]), inl[k]
+    if best is None or best_count < max(min_inliers, 3):
         where = f" within {max_tilt_deg:g} deg of up {np.round(up, 3).tolist()}" if up is not None else ""
+        if max_below is not None:
+            where += f" with at most {max_below_fraction:g} of the points more than {threshold:g} below it"
+            if not supported_any:
+                raise GroundPlaneError(f"no ground plane: no plane{where} among {len(normals)} hypotheses")
         raise GroundPlaneError(
             f"no ground plane: the best plane{where} holds {max(best_count, 0)} of {len(pts)} points "
             f"within {threshold:g}, fewer than {min_inliers}"
@@ -121,14 +159,18 @@ def fit_ground_plane(
 
     normal, offset = _least_squares_plane(pts[best])
     if trim:
-        # One trimmed refit: points of the 10 cm band that sit off the floor (a wall's foot,
-        # low clutter) tilt a plain least-squares plane by tenths of a degree. Keep those within
-        # 3 robust sigmas (1.4826 x MAD) of the first fit, and fit again.
-        residual = pts[best] @ normal + offset
-        sigma = 1.4826 * np.median(np.abs(residual - np.median(residual)))
-        keep = np.abs(residual) < min(threshold, 3.0 * sigma)
-        if keep.sum() >= 3:
-            normal, offset = _least_squares_plane(pts[best][keep])
+        # Shrinking refits: the 10 cm band also holds points just off the floor (a wall's foot,
+        # low clutter), so a plain least-squares plane sits between the floor's tight cluster and
+        # them (1.7-2.4 cm high on the sample clips). Refit on the points within half,
+        # then a quarter of the band around the current plane (the floor's SfM noise is ~1 cm),
+        # then again until the kept set is stable: the plane slides onto the densest layer.
+        keep_prev = None
+        for band in (threshold / 2, threshold / 4, *([threshold / 4] * 8)):
+            keep = np.abs(pts @ normal + offset) < band
+            if keep.sum() < 3 or (keep_prev is not None and np.array_equal(keep, keep_prev)):
+                break
+            normal, offset = _least_squares_plane(pts[keep])
+            keep_prev = keep
     if up is not None and normal @ up < 0:
         normal, offset = -normal, -offset
     all_pts = np.asarray(points, dtype=float)

@@ -52,13 +52,15 @@ def test_floor_found_with_up_prior_despite_bigger_wall():
 
 
 def test_trimmed_refit_removes_the_wall_foot_bias():
-    """The wall's lowest 5 cm lie inside the 10 cm band: a plain least-squares refit (the
-    official code's) tilts towards them by ~0.1-0.2 deg, the trimmed refit does not."""
+    """With a 20 cm band the wall's lowest 15 cm lie inside it: a plain least-squares refit
+    (the official code's) tilts towards them by 0.28-0.39 deg over seeds 0-5, the trimmed
+    refits do not (< 0.01 deg). (With the 10 cm default the MSAC-scored hypothesis already
+    keeps most of the foot out: 0.03-0.08 deg plain.)"""
     rng = np.random.default_rng(4)
     points, _ = scene(rng)
-    plain = fit_ground_plane(points, up=[0.0, 0.0, 1.0], trim=False)
-    trimmed = fit_ground_plane(points, up=[0.0, 0.0, 1.0])
-    assert angle_to_floor_deg(plain) > 0.1
+    plain = fit_ground_plane(points, up=[0.0, 0.0, 1.0], threshold=0.2, trim=False)
+    trimmed = fit_ground_plane(points, up=[0.0, 0.0, 1.0], threshold=0.2)
+    assert angle_to_floor_deg(plain) > 0.2
     assert angle_to_floor_deg(trimmed) < 0.5 * angle_to_floor_deg(plain)
 
 
@@ -134,3 +136,45 @@ def test_degenerate_and_missing_ground():
     cloud = rng.uniform(-5, 5, size=(300, 3))
     with pytest.raises(GroundPlaneError, match="fewer than 100"):
         fit_ground_plane(cloud, threshold=0.01, min_inliers=100)
+
+
+def room_with_table_band(rng: np.random.Generator):
+    """(N, 3) points like the sample clips' exo SfM: a sparse noisy floor (100 points, 1 cm),
+    four dense walls (~40 points per 10 cm of height in all) and a dense band at 0.9 m (tables,
+    people's waists: 300 points); floor at z = 0. And the floor mask."""
+    floor = np.c_[rng.uniform(-4, 4, (100, 2)), rng.normal(scale=0.01, size=100)]
+    walls = []
+    for axis, side in ((0, -4.0), (0, 4.0), (1, -4.0), (1, 4.0)):
+        w = np.c_[rng.uniform(-4, 4, 300), rng.uniform(0.0, 3.0, 300)]
+        xyz = np.insert(w, axis, side, axis=1)
+        walls.append(xyz + rng.normal(scale=0.01, size=xyz.shape))
+    band = np.c_[rng.uniform(-3, 3, (300, 2)), rng.normal(0.9, 0.03, 300)]
+    outliers = rng.uniform([-4, -4, -1.0], [4, 4, -0.3], size=(5, 3))  # 0.3% of the points
+    points = np.concatenate([floor, *walls, band, outliers])
+    return points, np.r_[np.ones(100, bool), np.zeros(len(points) - 100, bool)]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_support_rule_picks_the_sparse_floor_not_the_band(seed):
+    points, is_floor = room_with_table_band(np.random.default_rng(seed))
+    # Without the rule (inlier count, the official pyntcloud criterion) the band at 0.9 m wins:
+    # it holds 300 points + the walls' 80 within 10 cm, the floor 100 + 40.
+    old = fit_ground_plane(points, up=[0.0, 0.0, 1.0], max_below_fraction=None)
+    assert -old.offset / old.normal[2] > 0.5  # the plane's height at x = y = 0
+    plane = fit_ground_plane(points, up=[0.0, 0.0, 1.0])
+    # 100 points with 1 cm noise over 8 m: the height is good to ~1 mm and the tilt to ~0.02 deg;
+    # 1 cm / 0.2 deg leave a wide margin (the sample clips' bar is ~2 cm).
+    assert abs(plane.offset) < 0.01
+    assert np.degrees(np.arccos(plane.normal[2])) < 0.2
+    assert plane.inliers[is_floor].all()
+
+
+def test_support_rule_with_no_supported_plane_raises():
+    """Half the points 1 m below the other half, both layers thin: every plane through the upper
+    layer has 50% of the points below it, and the lower layer alone is too small."""
+    rng = np.random.default_rng(3)
+    upper = np.c_[rng.uniform(-3, 3, (200, 2)), np.zeros(200)]
+    lower = np.c_[rng.uniform(-3, 3, (30, 2)), np.full(30, -1.0)]
+    with pytest.raises(GroundPlaneError, match="below"):
+        fit_ground_plane(np.concatenate([upper, lower]), up=[0.0, 0.0, 1.0], min_inliers=50,
+                         max_below_fraction=0.02)

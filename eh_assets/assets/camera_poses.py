@@ -1,0 +1,187 @@
+"""``camera_poses``: every camera of a clip in one metric, z-up world (paper sec. 3, "Camera
+Calibration and 3D Localization"). The maths is ``eh_core.camera_poses.solve_camera_poses``."""
+
+# No `from __future__ import annotations`: Dagster reads the context / resource annotations at runtime.
+
+import dataclasses
+import math
+from pathlib import Path
+
+import dagster as dg
+from pydantic import Field
+
+from eh_assets.assets._clip_asset import clip_asset
+from eh_assets.metadata import markdown_table
+from eh_core.camera_poses import CameraPoses, CameraPosesSettings, solve_camera_poses_with_report
+from eh_core.capture import ClipManifest
+
+ASSET = "camera_poses"
+CHECK_REPROJECTION = "exo_reprojection_error"
+CHECK_EXO_REGISTERED = "exo_cameras_registered"
+CHECK_DEVICES_ALIGNED = "devices_aligned"
+CHECK_HEAD_HEIGHTS = "head_heights_plausible"
+CHECK_ACCURACY = "accuracy_against_gt"
+
+
+class CameraPosesConfig(dg.Config):
+    """Settings of the camera_poses asset (``eh_core.camera_poses.CameraPosesSettings``) and its checks."""
+
+    source: str = Field("auto", description="auto: colmap/workplace when the capture has one, else sfm; "
+                        "sfm; colmap_workplace (issue 5: captures with a solved workplace use it)")
+    vio_source: str = Field("auto", description="auto: MPS closed_loop_trajectory.csv when present, else the "
+                            "per-frame calib files; calib; mps (issue 5)")
+    exo_frames_per_camera: int = Field(4, description="frames of each static exo camera given to SfM, spread "
+                                       "in time (this project: the people moving give more points; 1 frame "
+                                       "measured 3.1 cm exo error, 4 frames 2.2 cm, docs/camera-poses.md)")
+    ego_frame_step: int = Field(2, description="every k-th ego RGB frame goes to SfM (this project: 10 Hz of 20)")
+    ego_max_frames_per_device: int = Field(60, description="cap on RGB frames per device in SfM (this project)")
+    refine_intrinsics: bool = Field(False, description="refine the known intrinsics in BA (issue 5: fixed or refined)")
+    require_all_exo: bool = Field(True, description="fail when an exo camera is not registered (this project: "
+                                  "no silently missing camera); False leaves it out and fails the check")
+    sfm_max_num_features: int = Field(8192, description="SIFT features per image (COLMAP default)")
+    sfm_max_image_size: int = Field(3200, description="longest side for SIFT (COLMAP default)")
+    sfm_first_octave: int = Field(-1, description="SIFT first octave (COLMAP default)")
+    sfm_matcher: str = Field("exhaustive", description="exhaustive | sequential (COLMAP default exhaustive)")
+    sfm_num_threads: int = Field(2, description="CPU threads (this project's 2-core machines)")
+    ransac_iterations: int = Field(500, description="official EgoHumans procrustes_alignment")
+    ransac_sample_size: int = Field(3, description="timestamps per sample, official EgoHumans code")
+    ransac_inlier_mse: float = Field(1e-3, description="per-coordinate MSE gate (m^2, SfM mapped onto VIO), "
+                                     "official EgoHumans code")
+    min_registered_frames: int = Field(10, description="fewest registered RGB frames per device (this project)")
+    localize_ego: bool = Field(True, description="sfm: localize every RGB frame by PnP against the exo model "
+                               "instead of mapping it (this project: 256 px fisheye frames fail incremental mapping)")
+    ego_in_sfm: bool = Field(False, description="sfm: also give every ego_frame_step-th RGB frame to incremental "
+                             "mapping (this project; off: measured no gain)")
+    ego_pnp_max_error_px: float = Field(6.0, description="PnP RANSAC gate in px (this project: COLMAP's 12 px is for "
+                                        "Mpx photos, RGB is 256 px)")
+    ego_pnp_min_inliers: int = Field(15, description="PnP inliers for an RGB frame to count as registered "
+                                     "(this project)")
+    ego_refine_gate_px: float = Field(4.0, description="matches within this reprojection error enter the joint "
+                                      "VIO->SfM fit of each device (this project)")
+    rig_bundle_adjustment: bool = Field(True, description="localized: one BA of exo poses, points and every "
+                                        "device's VIO similarity (this project: exo 3.1 -> 2.2 cm)")
+    ground_max_below_fraction: float = Field(0.02, description="the ground supports the scene: planes with more "
+                                             "than this fraction of the points more than ground_threshold_m below "
+                                             "them are rejected (this project: SfM outliers are 0.2-0.8% below the "
+                                             "floor on the sample clips; a band at 0.9 m has ~10% below it)")
+    min_inlier_ratio: float = Field(0.5, description="fewest RANSAC inliers per device, fraction (this project)")
+    ground_threshold_m: float = Field(0.1, description="ground inlier distance, official code (max_dist=0.1)")
+    ground_iterations: int = Field(1000, description="plane RANSAC hypotheses (docs/camera-poses.md)")
+    ground_max_tilt_deg: float = Field(30.0, description="ground normal within this of VIO up (this project)")
+    ground_min_inliers: int = Field(20, description="fewest ground points (this project: the support rule, not "
+                                    "the count, rejects wrong planes; a 12-frame, 4-exo test clip has 48 floor points)")
+    head_min_height_m: float = Field(0.3, description="lowest plausible head height (this project: sitting)")
+    head_max_height_m: float = Field(2.5, description="highest plausible head height (this project: jumping)")
+    reprojection_warn_px: float = Field(1.5, description="WARN above this mean reprojection error "
+                                        "(issue 5's real-photo bar)")
+    reprojection_error_px: float = Field(4.0, description="ERROR above this mean reprojection error (this project)")
+    inlier_ratio_warn: float = Field(0.8, description="WARN when a device's inlier ratio is below this (this project)")
+    accuracy_rotation_deg: float = Field(0.2, description="gt check: median exo rotation error (issue 5)")
+    accuracy_position_m: float = Field(0.02, description="gt check: median exo position error (issue 5)")
+    accuracy_ego_rotation_deg: float = Field(0.5, description="gt check: worst ego rotation error (issue 5)")
+    accuracy_ego_position_m: float = Field(0.03, description="gt check: worst ego position error (issue 5)")
+    accuracy_ground_m: float = Field(0.03, description="gt check: ground_height_error_m, the estimated ground's "
+                                     "median height above gt's floor (this project: issue 5 asks ~2 cm; 1.1 / 0.6 cm "
+                                     "measured on the sample clips)")
+
+    def settings(self) -> CameraPosesSettings:
+        names = {f.name for f in dataclasses.fields(CameraPosesSettings)}
+        return CameraPosesSettings(**{k: v for k, v in self.model_dump().items() if k in names})
+
+
+_SPECS = [
+    dg.AssetCheckSpec(CHECK_REPROJECTION, asset=ASSET, description="mean SfM reprojection error: WARN / ERROR "
+                      "above the Config thresholds"),
+    dg.AssetCheckSpec(CHECK_EXO_REGISTERED, asset=ASSET, description="every exo camera has a pose (ERROR, names "
+                      "the missing ones)"),
+    dg.AssetCheckSpec(CHECK_DEVICES_ALIGNED, asset=ASSET, description="every Aria device aligned with enough "
+                      "registered frames and inliers"),
+    dg.AssetCheckSpec(CHECK_HEAD_HEIGHTS, asset=ASSET, description="wearers' heads at plausible heights above "
+                      "the fitted ground (ERROR: a wrong ground plane)"),
+    dg.AssetCheckSpec(CHECK_ACCURACY, asset=ASSET, description="with gt/: rotation / position errors after a "
+                      "rig similarity alignment and the ground's height error (WARN above issue 5's bars)"),
+]
+
+
+@clip_asset(code_version="1", kinds={"pycolmap"}, check_specs=_SPECS)
+def camera_poses(context: dg.AssetExecutionContext, config: CameraPosesConfig, clip_manifest: ClipManifest):
+    """Exo cameras by pycolmap SfM (exo frames + a subsample of ego RGB, known intrinsics held
+    fixed), each Aria device's VIO aligned into it by RANSAC Umeyama, the world in the first
+    device's VIO frame (metric, z up), the ground plane fitted to the SfM points at z = 0; every
+    ego stream per frame from its aligned VIO. Uses a solved colmap/workplace when present."""
+    poses, report = solve_camera_poses_with_report(clip_manifest, config.settings())
+    rows = [(d, len(report.ego_images[d]), len(report.registered_ego[d]), report.device_inliers[d],
+             f"{poses.devices[d]['inlier_ratio']:.2f}", f"{report.device_scale[d]:.4f}")
+            for d in poses.devices]
+    metadata = {
+        "source": poses.source,
+        "vio_source": report.vio_source,
+        "exo_registered": len(report.registered_exo),
+        "exo_cameras": len(report.exo_cameras),
+        "ego_frames_registered": sum(len(v) for v in report.registered_ego.values()),
+        "ego_frames_given": sum(len(v) for v in report.ego_images.values()),
+        "exo_reprojection_error_px": _num(poses.exo_reprojection_error_px),
+        "points3D": report.num_points3D,
+        "ground_inliers": report.ground_inliers,
+        "ground_tilt_deg": _num(report.ground_tilt_deg),
+        "head_height_median_m": _num(report.head_height_median_m),
+        "device_table": markdown_table(("device", "rgb frames in SfM", "registered", "inliers", "inlier ratio",
+                                        "scale VIO->world"), rows),
+        **{f"seconds_{k}": float(v) for k, v in report.seconds.items()},
+    }
+    yield dg.Output(poses, metadata=metadata)
+    yield from _checks(poses, report, config, clip_manifest)
+
+
+def _checks(poses: CameraPoses, report, config: CameraPosesConfig, manifest: ClipManifest):
+    error = poses.exo_reprojection_error_px
+    severe = not math.isfinite(error) or error > config.reprojection_error_px
+    yield dg.AssetCheckResult(
+        check_name=CHECK_REPROJECTION, asset_key=ASSET,
+        passed=math.isfinite(error) and error <= config.reprojection_warn_px,
+        severity=dg.AssetCheckSeverity.ERROR if severe else dg.AssetCheckSeverity.WARN,
+        metadata={"exo_reprojection_error_px": _num(error), "warn_px": config.reprojection_warn_px,
+                  "error_px": config.reprojection_error_px})
+    missing = [c for c in manifest.exo_cameras if c not in poses.views()]
+    yield dg.AssetCheckResult(
+        check_name=CHECK_EXO_REGISTERED, asset_key=ASSET, passed=not missing,
+        severity=dg.AssetCheckSeverity.ERROR,
+        description=("missing exo cameras: " + ", ".join(missing)) if missing else "every exo camera registered",
+        metadata={"registered": len(manifest.exo_cameras) - len(missing), "missing": ", ".join(missing) or "-"})
+    weak = {d: i["inlier_ratio"] for d, i in poses.devices.items() if i["inlier_ratio"] < config.inlier_ratio_warn}
+    yield dg.AssetCheckResult(
+        check_name=CHECK_DEVICES_ALIGNED, asset_key=ASSET, passed=not weak,
+        severity=dg.AssetCheckSeverity.WARN,  # below min_inlier_ratio the solve itself fails (ERROR)
+        description=("low inlier ratio: " + ", ".join(f"{d} {r:.2f}" for d, r in weak.items())) if weak
+        else f"{len(poses.devices)} devices aligned",
+        metadata={f"{d}_inlier_ratio": float(i["inlier_ratio"]) for d, i in poses.devices.items()}
+        | {f"{d}_registered_frames": int(i["registered_frames"]) for d, i in poses.devices.items()})
+    yield dg.AssetCheckResult(
+        check_name=CHECK_HEAD_HEIGHTS, asset_key=ASSET, passed=report.head_check_passed,
+        severity=dg.AssetCheckSeverity.ERROR, description=report.head_check_message,
+        metadata={"head_height_median_m": _num(report.head_height_median_m)})
+    yield _accuracy_check(poses, config, manifest)
+
+
+def _accuracy_check(poses: CameraPoses, config: CameraPosesConfig, manifest: ClipManifest) -> dg.AssetCheckResult:
+    if not manifest.has_gt:
+        return dg.AssetCheckResult(check_name=CHECK_ACCURACY, asset_key=ASSET, passed=True,
+                                   description="no gt/: accuracy not measured", metadata={"has_gt": False})
+    from eh_core.evaluation.camera_poses import evaluate_camera_poses
+
+    scores = evaluate_camera_poses(poses, Path(manifest.root))
+    bars = {"camera_rotation_error_deg_median": config.accuracy_rotation_deg,
+            "camera_position_error_m_median": config.accuracy_position_m,
+            "ego_rotation_error_deg_max": config.accuracy_ego_rotation_deg,
+            "ego_position_error_m_max": config.accuracy_ego_position_m,
+            "ground_height_error_m": config.accuracy_ground_m}
+    failed = [k for k, bar in bars.items() if not scores[k] <= bar]
+    return dg.AssetCheckResult(
+        check_name=CHECK_ACCURACY, asset_key=ASSET, passed=not failed, severity=dg.AssetCheckSeverity.WARN,
+        description=("above the bar: " + ", ".join(failed)) if failed else "within issue 5's bars",
+        metadata={"has_gt": True, **{k: _num(v) for k, v in scores.items()}})
+
+
+def _num(value: float) -> float:
+    """A plain float for Dagster metadata (numpy floats are not accepted); NaN / inf stay as they are."""
+    return float(value)

@@ -1,0 +1,72 @@
+"""camera_poses materialized by Dagster (with clip_manifest) over a real partition of a small
+synthetic clip that carries a solved colmap/workplace (so no SfM runs here: the SfM path is
+timed by benchmarks/camera_poses.py)."""
+
+from __future__ import annotations
+
+import shutil
+
+import dagster as dg
+import numpy as np
+import pytest
+
+from eh_assets.assets.camera_poses import camera_poses
+from eh_assets.assets.manifest import clip_manifest
+from eh_assets.definitions import build_resources
+from eh_assets.io_manager import read_product
+from eh_assets.partitions import CLIPS
+from eh_core.camera_poses import CameraPoses
+from test_camera_poses import S_RANDOM, _workplace_from_gt, clip  # noqa: F401  (module fixture)
+
+KEY = "tagging-clip"
+
+
+def _materialize(data_root, storage, run_config=None):
+    with dg.instance_for_test() as instance:
+        instance.add_dynamic_partitions(CLIPS, [KEY])
+        result = dg.materialize(
+            [clip_manifest, camera_poses], instance=instance, partition_key=KEY, raise_on_error=False,
+            resources=build_resources(data_root=data_root, storage_root=storage), run_config=run_config)
+        checks = {e.check_name: e for e in result.get_asset_check_evaluations()}
+    return result, checks
+
+
+@pytest.fixture
+def data_root(clip, tmp_path):  # noqa: F811
+    target = tmp_path / "data" / "tagging" / "clip"
+    shutil.copytree(clip, target, ignore=shutil.ignore_patterns("colmap"))
+    return tmp_path / "data", target
+
+
+def test_materialize_stores_poses_and_passes_checks(data_root, tmp_path):
+    root, capture = data_root
+    _workplace_from_gt(capture, capture / "colmap" / "workplace", S_RANDOM)
+    result, checks = _materialize(root, tmp_path / "storage")
+    assert result.success
+    stored = read_product(tmp_path / "storage" / "camera_poses" / f"{KEY}.parquet")
+    assert isinstance(stored, CameraPoses) and stored.source == "colmap_workplace"
+    assert stored.ground_normal == [0.0, 0.0, 1.0]
+    assert set(checks) == {"exo_reprojection_error", "exo_cameras_registered", "devices_aligned",
+                           "head_heights_plausible", "accuracy_against_gt"}
+    assert all(c.passed for c in checks.values()), {k: c.description for k, c in checks.items()}
+    accuracy = checks["accuracy_against_gt"].metadata
+    assert accuracy["camera_position_error_m_median"].value <= 0.02  # issue 5's bar
+    assert accuracy["ego_position_error_m_max"].value <= 0.03
+    meta = result.asset_materializations_for_node("camera_poses")[0].metadata
+    assert meta["exo_registered"].value == meta["exo_cameras"].value
+    assert meta["source"].value == "colmap_workplace" and "aria01" in meta["device_table"].value
+
+
+def test_missing_exo_camera_fails_the_check_or_the_run(data_root, tmp_path):
+    root, capture = data_root
+    _workplace_from_gt(capture, capture / "colmap" / "workplace", S_RANDOM, drop=("cam03",))
+    result, _ = _materialize(root, tmp_path / "storage")
+    assert not result.success  # default require_all_exo: the run fails naming the camera
+    text = result.get_step_failure_events()[0].step_failure_data.error.to_string()
+    assert "SfmError" in text and "cam03" in text
+    assert not (tmp_path / "storage" / "camera_poses").exists()
+    config = {"ops": {"camera_poses": {"config": {"require_all_exo": False}}}}
+    result, checks = _materialize(root, tmp_path / "storage2", config)
+    assert result.success
+    check = checks["exo_cameras_registered"]
+    assert not check.passed and check.severity == dg.AssetCheckSeverity.ERROR and "cam03" in check.description

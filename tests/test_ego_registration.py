@@ -1,0 +1,165 @@
+"""Ego-frame localization against an exo model and the joint VIO -> model alignment
+(``eh_core.ego_registration``), on synthetic correspondences and on a small synthetic clip."""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from eh_core.alignment import AlignmentError, Similarity, rotation_error_deg
+from eh_core.camera_poses import CameraPosesSettings, invert_rigid, solve_camera_poses_with_report
+from eh_core.cameras.readers import camera_to_colmap
+from eh_core.ego_registration import (
+    FrameFeatures,
+    LocalizationConfig,
+    ModelDescriptors,
+    localize_frame,
+    match_to_model,
+    refine_device_alignment,
+)
+from eh_core.evaluation.camera_poses import evaluate_camera_poses
+from eh_core.synth.rig import SIZE_PRESETS, aria_rig
+
+
+# --------------------------------------------------------------------------- synthetic matches
+def _rgb_lens():
+    model = aria_rig(0, 0, SIZE_PRESETS["sample"]).models["rgb"]  # 256 px Aria RGB, as in the sample clips
+    name, params = camera_to_colmap(model)
+    return model, (name, model.width, model.height, np.asarray(params))
+
+
+def _look_at(centre, target):
+    z = (target - centre) / np.linalg.norm(target - centre)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    T = np.eye(4)
+    T[:3, :3] = np.stack([x, np.cross(z, x), z])  # rows: camera axes in the world
+    T[:3, 3] = -T[:3, :3] @ centre
+    return T  # T_cam_world
+
+
+def _scene(num_frames=30, noise_px=0.3, outlier_fraction=0.2, starved=(), seed=0):
+    """A walking camera (VIO poses in metres) looking at a cloud of points; the 'model' is that
+    world under a random similarity. Frames in ``starved`` get 6 matches only (too few for PnP)."""
+    rng = np.random.default_rng(seed)
+    camera, lens = _rgb_lens()
+    points_vio = rng.uniform([-4, -4, 0], [4, 4, 2.5], (3000, 3))
+    T_vio_cam = []
+    for k in range(num_frames):
+        a = 2 * np.pi * k / num_frames / 3
+        centre = np.array([2.5 * np.cos(a), 2.5 * np.sin(a), 1.6]) + rng.normal(0, 0.02, 3)
+        T_vio_cam.append(invert_rigid(_look_at(centre, np.array([0.0, 0.0, 1.0]))))
+    S_model_vio = Similarity(0.37, Rotation.from_rotvec(rng.normal(0, 1, 3)).as_matrix(), rng.normal(0, 3, 3))
+    frames = []
+    for k, T in enumerate(T_vio_cam):
+        X_cam = (invert_rigid(T) @ np.c_[points_vio, np.ones(len(points_vio))].T).T[:, :3]
+        uv = camera.project(X_cam)
+        seen = np.flatnonzero(camera.is_in_image(uv) & np.all(np.isfinite(uv), axis=1))
+        seen = rng.choice(seen, size=6 if k in starved else min(120, seen.size), replace=False)
+        uv = uv[seen] + rng.normal(0, noise_px, (seen.size, 2)) + 0.5  # project -> COLMAP pixels
+        bad = rng.random(seen.size) < outlier_fraction
+        uv[bad] = rng.uniform(0, camera.width, (bad.sum(), 2))
+        frames.append((uv, S_model_vio.apply(points_vio[seen])))
+    return frames, np.array(T_vio_cam), lens, S_model_vio
+
+
+def _localize_all(frames, lens, config=LocalizationConfig()):
+    return [localize_frame(f"f{k}", uv, X, lens, config) for k, (uv, X) in enumerate(frames)]
+
+
+def test_joint_alignment_recovers_the_similarity_and_uses_starved_frames():
+    starved = (3, 11, 20)
+    frames, T_vio_cam, lens, truth = _scene(starved=starved)
+    locs = _localize_all(frames, lens)
+    assert all(locs[k].T_cam_model is None for k in starved)  # 6 matches < min_inliers 15
+    fit = refine_device_alignment("aria01", locs, T_vio_cam, [lens] * len(frames))
+    assert set(fit.registered) == set(range(len(frames))) - set(starved)
+    assert set(starved) <= set(fit.frames_used)  # their matches enter the joint fit all the same
+    # 0.3 px noise over ~3000 matches: the similarity is determined far better than the issue's
+    # per-frame bars; 0.02 deg / 2 mm (in VIO metres) is ~10x the spread seen over seeds.
+    S = fit.S_model_vio
+    assert abs(S.scale / truth.scale - 1) < 1e-3
+    assert rotation_error_deg(S.R, truth.R) < 0.02
+    centres = T_vio_cam[:, :3, 3]
+    assert np.max(np.linalg.norm(truth.inverse().apply(S.apply(centres)) - centres, axis=1)) < 2e-3
+    # Residual RMS close to the 0.3 px * sqrt(2) noise: inliers only (outliers gated out).
+    assert 0.3 < fit.rms_px < 0.6
+
+
+def test_pnp_registers_a_clean_frame_exactly():
+    frames, T_vio_cam, lens, truth = _scene(num_frames=5, noise_px=0.0, outlier_fraction=0.3)
+    loc = localize_frame("f0", *frames[0], lens)
+    T_model_cam_true = truth.apply_to_poses(invert_rigid(T_vio_cam[0]))  # T_cam_model
+    assert loc.num_inliers >= 0.6 * loc.num_matches  # 30% outliers drawn
+    # Noise-free matches: pose exact to solver precision (1e-6 deg / 1e-6 model units).
+    assert rotation_error_deg(loc.T_cam_model[:3, :3], T_model_cam_true[:3, :3]) < 1e-4
+    assert np.allclose(loc.T_cam_model[:3, 3], T_model_cam_true[:3, 3], atol=1e-5)
+
+
+def test_too_few_registered_frames_raise_naming_the_device():
+    frames, T_vio_cam, lens, _ = _scene(num_frames=12, starved=tuple(range(4)))
+    with pytest.raises(AlignmentError, match="aria02"):
+        refine_device_alignment("aria02", _localize_all(frames, lens), T_vio_cam, [lens] * 12, min_registered=10)
+
+
+def test_ratio_test_is_against_another_point():
+    rng = np.random.default_rng(1)
+    base = rng.uniform(0, 100, (3, 128)).astype(np.float32)
+    # Point 0 observed twice (near-identical descriptors), points 1 and 2 once each.
+    model = ModelDescriptors(xyz=np.eye(3), point_ids=np.arange(3),
+                             descriptors=np.r_[base[:1], base[:1] + 0.5, base[1:]],
+                             point_index=np.array([0, 0, 1, 2]))
+    query = FrameFeatures(keypoints=np.array([[10.0, 20.0], [30.0, 40.0]]),
+                          descriptors=np.r_[base[:1] + 0.1, (base[1:2] + base[2:3]) / 2])
+    uv, X, rows = match_to_model(query, model, ratio=0.8)
+    # Keypoint 0 matches point 0 (its two descriptors must not fail the test); keypoint 1 is
+    # halfway between points 1 and 2 and is ambiguous.
+    assert np.array_equal(uv, [[10.0, 20.0]]) and np.array_equal(X, [[1.0, 0.0, 0.0]]) and rows.tolist() == [0]
+
+
+# --------------------------------------------------------------------------- on a clip
+@pytest.fixture(scope="module")
+def solved():
+    """A 12-frame, 2-person, 4-exo clip of the sample preset (256 px RGB), solved by SfM on the exo
+    frames + localization of every RGB frame (~40 s of CPU)."""
+    from eh_core.synth import synthesize
+
+    folder = Path(tempfile.mkdtemp(prefix="eh-ego-reg-"))
+    try:
+        clip = synthesize(folder / "clip", "tagging", 3, frames=12, people=2, exo=4, size="sample")
+        # 12 frames only (test time): 6 PnP-registered frames per device suffice to seed the
+        # joint fit (the 60-frame clips register all 60, docs/camera-poses.md); 2 exo frames each.
+        settings = dataclasses.replace(CameraPosesSettings(), source="sfm", work_dir=str(folder / "work"),
+                                       exo_frames_per_camera=2, min_registered_frames=6)
+        poses, report = solve_camera_poses_with_report(clip, settings)
+        yield clip, poses, report, evaluate_camera_poses(poses, clip)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def test_every_rgb_frame_is_localized_and_ego_poses_meet_the_bar(solved):
+    clip, poses, report, scores = solved
+    assert report.registered_exo == report.exo_cameras
+    for device, frames in report.ego_images.items():
+        assert len(frames) == 12 and len(report.registered_ego[device]) >= 6, (device, report.registered_ego)
+        assert report.ego_localization[device]["frames_used"] == 12
+        assert report.ego_localization[device]["rms_px"] < 1.0  # fixed, exact lenses: sub-pixel
+    # The issue's bars for ego poses at every frame (0.5 deg / 3 cm).
+    assert scores["ego_rotation_error_deg_max"] < 0.5, scores
+    assert scores["ego_position_error_m_max"] < 0.03, scores
+    assert report.bundle_adjustment["rms_px_exo"] < 1.0 and report.bundle_adjustment["rms_px_ego"] < 1.0
+    # Exo poses: on the 60-frame clip the rig BA gives ~0.09 deg / 2.2 cm (docs/camera-poses.md,
+    # just above the 2 cm bar); 4 exo cameras and 12 frames are weaker: 0.5 deg / 6 cm guards
+    # against a gross failure (the exo-only SfM was off by 0.5 deg / 11 cm on the 60-frame clip).
+    assert scores["camera_rotation_error_deg_median"] < 0.5, scores
+    # The ground (support rule, docs/camera-poses.md): 6 mm off gt's floor and heads ~1.46 m on this
+    # clip (the plane fitted to the walls was metres off); 3 cm is the asset's accuracy bar.
+    assert scores["ground_height_error_m"] < 0.03, scores
+    assert report.head_check_passed and 1.2 < report.head_height_median_m < 1.8, report.head_check_message
+    assert scores["camera_position_error_m_median"] < 0.06, scores
