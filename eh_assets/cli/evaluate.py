@@ -1,5 +1,6 @@
 """``eh eval ...``: evaluation commands. ``eh eval mot`` scores MOTChallenge tracker output
-with ``eh_core.metrics`` (HOTA, CLEAR, Identity, identical to TrackEval's)."""
+with ``eh_core.metrics`` (HOTA, CLEAR, Identity, identical to TrackEval's); ``eh eval annotation``
+(in ``eval_annotation.py``) scores a clip's annotation products against its gt/."""
 
 from __future__ import annotations
 
@@ -9,7 +10,10 @@ from typing import Annotated
 
 import typer
 
+from eh_assets.cli.eval_annotation import annotation
+
 eval_app = typer.Typer(name="eval", help="Evaluate pipeline outputs against ground truth.", no_args_is_help=True)
+eval_app.command("annotation")(annotation)
 
 
 @eval_app.command("mot")

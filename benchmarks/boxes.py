@@ -1,0 +1,59 @@
+"""Cylinder proposals + detector refinement on sample clips, scored against gt/.
+
+    .venv/bin/python benchmarks/boxes.py data_samples/tagging_s01 data_samples/fencing_s02 [--sfm]
+
+Camera poses from the gt oracle (``camera_poses_from_ground_truth``) and, with ``--sfm``, from
+``eh_core.camera_poses.solve_camera_poses`` (slow). Prints one table row per clip and source.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from eh_core.boxes import propose_boxes, refine_boxes
+from eh_core.camera_poses import camera_poses_from_ground_truth
+from eh_core.capture import read_manifest
+from eh_core.cylinders import compute_cylinders
+from eh_core.detection import SimulatedDetector
+from eh_core.evaluation.boxes import evaluate_boxes
+
+
+def run(clip_dir: Path, source: str) -> dict:
+    manifest = read_manifest(clip_dir)
+    t0 = time.perf_counter()
+    if source == "gt":
+        poses = camera_poses_from_ground_truth(clip_dir)
+    else:
+        from eh_core.camera_poses import solve_camera_poses
+
+        poses = solve_camera_poses(manifest)
+    t1 = time.perf_counter()
+    cyl = compute_cylinders(poses, {str(k): int(v) for k, v in manifest.wearers.items()})
+    proposals = propose_boxes(cyl, poses, manifest)
+    boxes = refine_boxes(proposals, SimulatedDetector().detect(manifest))
+    t2 = time.perf_counter()
+    scores = evaluate_boxes(boxes, clip_dir)
+    return dict(clip=manifest.clip, poses=source, proposals=boxes.num_rows, matched=int(boxes.matched.sum()),
+                visible=int(boxes.visible.sum()), iou=scores["box_iou_mean"], iou_refined=scores["box_iou_mean_refined"],
+                id_acc=scores["box_id_accuracy"], recall=scores["box_recall"], poses_s=t1 - t0, boxes_s=t2 - t1)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("clips", nargs="+", type=Path)
+    parser.add_argument("--sfm", action="store_true", help="also solve camera poses by SfM (minutes)")
+    args = parser.parse_args()
+    print(f"{'clip':16s} {'poses':5s} {'props':>6s} {'matched':>7s} {'visible':>7s} {'IoU':>6s} {'IoU_ref':>7s} "
+          f"{'id_acc':>6s} {'recall':>6s} {'poses_s':>7s} {'boxes_s':>7s}")
+    for clip in args.clips:
+        for source in ("gt", "sfm") if args.sfm else ("gt",):
+            r = run(clip, source)
+            print(f"{r['clip']:16s} {r['poses']:5s} {r['proposals']:6d} {r['matched']:7d} {r['visible']:7d} "
+                  f"{r['iou']:6.3f} {r['iou_refined']:7.3f} {r['id_acc']:6.3f} {r['recall']:6.3f} "
+                  f"{r['poses_s']:7.1f} {r['boxes_s']:7.2f}")
+
+
+if __name__ == "__main__":
+    main()

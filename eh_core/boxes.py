@@ -1,0 +1,278 @@
+"""2D person boxes with identities: cylinders projected into every view, refined by a person
+detector (paper sec. 3, "BBox, Identity Association").
+
+``propose_boxes`` samples each cylinder's surface, maps the samples through the view's own lens
+(``PosedCamera.world_to_pixel``; NaN behind the camera / outside the field of view), takes their
+bounding box and clips it to the image; few samples in the image -> interior samples are added.
+Boxes too small (area ratio) or of implausible aspect are dropped, a wearer is never boxed in
+their own glasses' views, and depth order gives each box the fraction hidden by nearer boxes.
+``refine_boxes`` replaces each proposal by its Hungarian-matched detection (IoU >= ``min_iou``;
+the cost also weighs the boxes' bottom edges, which separate people one behind another);
+unmatched proposals are kept with ``matched = False``. Person id = wearer id throughout, so ids
+are consistent across views and time by construction.
+
+Boxes are ``[x0, y0, x1, y1]`` in project pixels (pixel (0, 0) is the centre of the top-left
+pixel, so an image spans ``[-0.5, W - 0.5] x [-0.5, H - 0.5]``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from eh_core.camera_poses import CameraPoses
+from eh_core.capture.estimates import Detections
+from eh_core.capture.manifest import ClipManifest
+from eh_core.cylinders import Cylinders, cylinder_samples
+from eh_core.metrics.boxes import box_iou_xyxy
+from eh_core.products import Product
+
+
+@dataclasses.dataclass(frozen=True)
+class BoxSettings:
+    """Proposal filters and refinement; defaults from the issue / official EgoHumans code."""
+
+    min_area_ratio_exo: float = 0.001  # box area / image area below this: dropped (exo views)
+    min_area_ratio_ego: float = 0.005  # the same for ego views (wide fisheye: people are small)
+    max_aspect: float = 6.0  # longer side / shorter side above this: a sliver, dropped
+    min_points_in_image: int = 12  # fewer surface samples in the image -> add interior samples
+    min_iou: float = 0.1  # Hungarian pairs below this IoU are not matched
+    occlusion_grid: int = 12  # occlusion ratio sampled on a grid x grid of box points
+    max_occlusion: float = 0.9  # unmatched proposals hidden more than this are not visible
+    min_in_image: float = 0.5  # unmatched proposals with less of the cylinder in the image: not visible
+    bottom_weight: float = 2.0  # refinement cost: IoU - this x |bottom edge difference| / proposal height
+
+
+@dataclasses.dataclass(frozen=True)
+class Boxes2D(Product):
+    """One row per (view, frame, person) (N rows).
+
+    Columns:
+        view, frame, person   (N,) str / int / int   person = wearer id
+        x1, y1, x2, y2        (N,) f8  the box (refined if matched, else the proposal), pixels
+        proposal              (N, 4) f8 the clipped cylinder projection ``[x0, y0, x1, y1]``
+        score                 (N,) f8  the matched detection's confidence, 0 when unmatched
+        detection_score       (N,) f8  the same, NaN when unmatched
+        match_iou             (N,) f8  IoU proposal <-> matched detection, NaN when unmatched
+        source                (N,) str ``"refined"`` or ``"proposal"``
+        matched               (N,) bool
+        depth                 (N,) f8  camera centre -> cylinder centre, metres
+        occlusion             (N,) f8  fraction of the proposal covered by nearer proposals
+        in_image              (N,) f8  fraction of the cylinder's projected samples inside the image
+        visible               (N,) bool matched, or (occluded at most ``max_occlusion`` and at
+                                        least ``min_in_image`` in the image): an unconfirmed,
+                                        mostly hidden or cut-off amodal proposal is kept but
+                                        not offered as a visible person box
+    Attributes:
+        detector   the detections' source ("" before refinement)
+        settings   BoxSettings as a dict
+    """
+
+    SCHEMA_VERSION = 1
+
+    view: np.ndarray
+    frame: np.ndarray
+    person: np.ndarray
+    x1: np.ndarray
+    y1: np.ndarray
+    x2: np.ndarray
+    y2: np.ndarray
+    proposal: np.ndarray
+    score: np.ndarray
+    detection_score: np.ndarray
+    match_iou: np.ndarray
+    source: np.ndarray
+    matched: np.ndarray
+    depth: np.ndarray
+    occlusion: np.ndarray
+    in_image: np.ndarray
+    visible: np.ndarray
+    detector: str
+    settings: dict
+
+    @property
+    def boxes(self) -> np.ndarray:
+        """(N, 4) ``[x1, y1, x2, y2]``."""
+        return np.stack([self.x1, self.y1, self.x2, self.y2], axis=1).reshape(-1, 4)
+
+    def select(self, rows: np.ndarray) -> Boxes2D:
+        cols = {f.name: getattr(self, f.name)[rows] for f in dataclasses.fields(self)
+                if isinstance(getattr(self, f.name), np.ndarray)}
+        return dataclasses.replace(self, **cols)
+
+
+# ------------------------------------------------------------------------------ proposals
+
+
+def project_box(points_px: np.ndarray, width: int, height: int) -> tuple[np.ndarray, int]:
+    """(S, 2) projected samples (NaN allowed) -> (clipped box (4,) or NaN, samples in the image);
+    the box spans every finite sample (those outside the image too) before clipping."""
+    finite = np.all(np.isfinite(points_px), axis=1)
+    pts = points_px[finite]
+    if len(pts) == 0:
+        return np.full(4, np.nan), 0
+    inside = int(np.count_nonzero((pts[:, 0] >= -0.5) & (pts[:, 0] <= width - 0.5)
+                                  & (pts[:, 1] >= -0.5) & (pts[:, 1] <= height - 0.5)))
+    box = np.concatenate([pts.min(axis=0), pts.max(axis=0)])
+    box[0::2] = np.clip(box[0::2], -0.5, width - 0.5)
+    box[1::2] = np.clip(box[1::2], -0.5, height - 0.5)
+    return box, inside
+
+
+def occlusion_ratios(boxes: np.ndarray, depth: np.ndarray, grid: int = 12) -> np.ndarray:
+    """(K, 4) boxes of one image, (K,) depths -> (K,) fraction of each box covered by the union of
+    the nearer boxes (sampled on a ``grid x grid`` lattice of each box; exact areas of a union of
+    rectangles are not worth writing by hand for a 1/grid^2 resolution)."""
+    k = len(boxes)
+    out = np.zeros(k)
+    t = (np.arange(grid) + 0.5) / grid
+    for i in range(k):
+        nearer = boxes[depth < depth[i]]
+        if len(nearer) == 0:
+            continue
+        x = boxes[i, 0] + t * (boxes[i, 2] - boxes[i, 0])
+        y = boxes[i, 1] + t * (boxes[i, 3] - boxes[i, 1])
+        px, py = (a.ravel() for a in np.meshgrid(x, y))
+        inside = ((px[:, None] >= nearer[None, :, 0]) & (px[:, None] <= nearer[None, :, 2])
+                  & (py[:, None] >= nearer[None, :, 1]) & (py[:, None] <= nearer[None, :, 3]))
+        out[i] = inside.any(axis=1).mean()
+    return out
+
+
+def propose_boxes(cylinders: Cylinders, poses: CameraPoses, manifest: ClipManifest,
+                  settings: BoxSettings | None = None) -> Boxes2D:
+    """Project every cylinder into every view of ``manifest`` at every frame both have."""
+    s = settings or BoxSettings()
+    surface = cylinder_samples(cylinders.center_bottom, cylinders.axis, cylinders.radius, cylinders.height)
+    inner = cylinder_samples(cylinders.center_bottom, cylinders.axis, cylinders.radius, cylinders.height,
+                             interior=True)
+    centre = cylinders.center_bottom + cylinders.axis * cylinders.height[:, None] / 2
+    rows: dict[str, list] = {k: [] for k in ("view", "frame", "person", "box", "depth", "occlusion", "in_image")}
+    frames = sorted(set(np.asarray(cylinders.frame).tolist()) & {int(f) for f in manifest.frames})
+    for view, device, kind, width, height in zip(manifest.view, manifest.device, manifest.kind,
+                                                 manifest.width, manifest.height):
+        view, width, height = str(view), int(width), int(height)
+        min_area = (s.min_area_ratio_exo if kind == "exo" else s.min_area_ratio_ego) * width * height
+        for frame in frames:
+            try:
+                camera = poses.posed_camera(view, frame)
+            except KeyError:  # the view has no pose at this frame (e.g. an unregistered ego frame)
+                continue
+            if (camera.width, camera.height) != (width, height):
+                raise ValueError(
+                    f"boxes_2d: {view} is {width}x{height} in the manifest but {camera.width}x"
+                    f"{camera.height} in camera_poses"
+                )
+            idx = cylinders.at_frame(frame)
+            idx = idx[cylinders.device[idx] != device]  # never box a wearer in their own glasses
+            if len(idx) == 0:
+                continue
+            px_surface = camera.world_to_pixel(surface[idx])  # (K, S, 2)
+            boxes, keep, fractions = [], [], []
+            for j, k in enumerate(idx):
+                box, inside = project_box(px_surface[j], width, height)
+                fractions_of = len(px_surface[j])
+                if inside < s.min_points_in_image:
+                    samples = np.concatenate([px_surface[j], camera.world_to_pixel(inner[k])])
+                    box, inside = project_box(samples, width, height)
+                    fractions_of = len(samples)
+                if inside == 0:
+                    continue
+                w, h = box[2] - box[0], box[3] - box[1]
+                if w * h < min_area or max(w, h) > s.max_aspect * max(min(w, h), 1e-9):
+                    continue
+                boxes.append(box)
+                keep.append(k)
+                fractions.append(inside / fractions_of)
+            if not keep:
+                continue
+            keep_arr = np.asarray(keep)
+            boxes_arr = np.asarray(boxes)
+            depth = np.linalg.norm(centre[keep_arr] - camera.center, axis=1)
+            rows["view"] += [view] * len(keep)
+            rows["frame"] += [frame] * len(keep)
+            rows["person"].append(cylinders.person[keep_arr])
+            rows["box"].append(boxes_arr)
+            rows["depth"].append(depth)
+            rows["occlusion"].append(occlusion_ratios(boxes_arr, depth, s.occlusion_grid))
+            rows["in_image"].append(np.asarray(fractions))
+    n = len(rows["view"])
+    box = np.concatenate(rows["box"]) if n else np.zeros((0, 4))
+    occlusion = np.concatenate(rows["occlusion"]) if n else np.zeros(0)
+    in_image = np.concatenate(rows["in_image"]) if n else np.zeros(0)
+    nan = np.full(n, np.nan)
+    return Boxes2D(
+        view=np.array(rows["view"], dtype=str), frame=np.array(rows["frame"], dtype=np.int64),
+        person=np.concatenate(rows["person"]).astype(np.int64) if n else np.zeros(0, np.int64),
+        x1=box[:, 0].copy(), y1=box[:, 1].copy(), x2=box[:, 2].copy(), y2=box[:, 3].copy(),
+        proposal=box, score=np.zeros(n), detection_score=nan, match_iou=nan.copy(),
+        source=np.full(n, "proposal", dtype=object).astype(str), matched=np.zeros(n, bool),
+        depth=np.concatenate(rows["depth"]) if n else np.zeros(0), occlusion=occlusion,
+        in_image=in_image, visible=(occlusion <= s.max_occlusion) & (in_image >= s.min_in_image), detector="", settings=dataclasses.asdict(s),
+    )
+
+
+# ------------------------------------------------------------------------------ refinement
+
+
+def match_boxes(a: np.ndarray, b: np.ndarray, min_iou: float,
+                bottom_weight: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Hungarian matching of (N, 4) and (M, 4) boxes maximizing total IoU; pairs below
+    ``min_iou`` are dropped. Returns (rows into a, rows into b, their IoUs).
+
+    ``bottom_weight`` > 0 maximizes ``IoU - bottom_weight * |y1_a - y1_b| / height_a`` instead
+    (bottom edges ``y1``, ``a``'s heights; the gate stays on IoU): see ``refine_boxes``.
+    """
+    if len(a) == 0 or len(b) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
+    iou = box_iou_xyxy(a, b)
+    score = iou
+    if bottom_weight:
+        height = np.maximum(a[:, 3] - a[:, 1], 1.0)
+        score = iou - bottom_weight * np.abs(a[:, 3, None] - b[None, :, 3]) / height[:, None]
+    ri, ci = linear_sum_assignment(score, maximize=True)
+    ok = iou[ri, ci] >= min_iou
+    return ri[ok], ci[ok], iou[ri[ok], ci[ok]]
+
+
+def refine_boxes(proposals: Boxes2D, detections: Detections, min_iou: float = 0.1,
+                 bottom_weight: float = BoxSettings.bottom_weight) -> Boxes2D:
+    """Replace each proposal by its Hungarian-matched detection of the same view and frame
+    (pairs >= ``min_iou``); a matched proposal is always visible.
+
+    The assignment maximizes total ``IoU - bottom_weight * |bottom edge difference| / proposal
+    height`` (``match_boxes``). Two people one behind the other give near-identical IoUs with both
+    detections (the cylinder's axis runs through the head, so a leaning runner's proposal is a
+    few pixels off sideways), but their feet stand at different image heights: the bottom edge is
+    the cylinder's contact with the ground plane, the best-placed part of the proposal. 0 is plain
+    IoU (the official code). On tagging_s01 plain IoU swaps 18 of ~1450 pairs in such views (id
+    accuracy 0.988); weights 1.5-6 give 0.992-0.993 at the same mean IoU (docs/boxes.md).
+    """
+    box = proposals.proposal.copy()
+    det_score = np.full(proposals.num_rows, np.nan)
+    match_iou = np.full(proposals.num_rows, np.nan)
+    det_groups: dict[tuple[str, int], np.ndarray] = {}
+    for i, key in enumerate(zip(detections.view.tolist(), detections.frame.tolist())):
+        det_groups.setdefault(key, []).append(i)  # type: ignore[attr-defined]
+    prop_groups: dict[tuple[str, int], list[int]] = {}
+    for i, key in enumerate(zip(proposals.view.tolist(), proposals.frame.tolist())):
+        prop_groups.setdefault(key, []).append(i)
+    for key, prop_rows in prop_groups.items():
+        det_rows = np.asarray(det_groups.get(key, []), dtype=np.int64)
+        prop_rows_arr = np.asarray(prop_rows)
+        pi, di, iou = match_boxes(proposals.proposal[prop_rows_arr], detections.box[det_rows].astype(np.float64),
+                                  min_iou, bottom_weight)
+        rows = prop_rows_arr[pi]
+        box[rows] = detections.box[det_rows[di]]
+        det_score[rows] = detections.score[det_rows[di]]
+        match_iou[rows] = iou
+    matched = np.isfinite(match_iou)
+    return dataclasses.replace(
+        proposals, x1=box[:, 0].copy(), y1=box[:, 1].copy(), x2=box[:, 2].copy(), y2=box[:, 3].copy(),
+        score=np.where(matched, det_score, 0.0), detection_score=det_score, match_iou=match_iou,
+        source=np.where(matched, "refined", "proposal").astype(str), matched=matched,
+        visible=matched | proposals.visible, detector=detections.source,
+        settings={**proposals.settings, "min_iou": float(min_iou), "bottom_weight": float(bottom_weight)},
+    )

@@ -1,0 +1,65 @@
+"""Products of a clip against its ground truth (``eh eval annotation``).
+
+Each evaluator takes one product and the capture folder (``gt/``) and returns flat
+``{key: float}``; :func:`evaluate_annotation` runs every evaluator whose product is given.
+Loading the products from storage is the caller's (the CLI reads them through the IO manager),
+so this package stays free of Dagster.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+from eh_core.evaluation import poses
+from eh_core.evaluation.boxes import evaluate_boxes
+from eh_core.evaluation.camera_poses import evaluate_camera_poses
+
+
+def evaluators() -> dict[str, Callable[[Any, Path], dict[str, float]]]:
+    """Asset key -> evaluator of that asset's product, in pipeline order."""
+    return {"camera_poses": evaluate_camera_poses, "boxes_2d": evaluate_boxes, **poses.EVALUATORS}
+
+
+def product_classes() -> dict[str, type]:
+    """Asset key -> the Product class its file holds (for the default reader)."""
+    from eh_core.boxes import Boxes2D
+    from eh_core.camera_poses import CameraPoses
+
+    return {"camera_poses": CameraPoses, "boxes_2d": Boxes2D, **poses.product_classes()}
+
+
+def evaluate_products(capture_dir: Path, products: Mapping[str, Any]) -> dict[str, float]:
+    """Run every evaluator whose asset's product is in ``products`` (asset key -> product);
+    one flat dict of all their keys. Raises CaptureFormatError when ``gt/`` is missing."""
+    from eh_core.capture.errors import CaptureFormatError
+
+    gt_dir = Path(capture_dir) / "gt"
+    if not gt_dir.is_dir():
+        raise CaptureFormatError(gt_dir, "no ground truth folder: only synthetic clips can be evaluated")
+    result: dict[str, float] = {}
+    for key, evaluate in evaluators().items():
+        if key in products:
+            result.update(evaluate(products[key], Path(capture_dir)))
+    return result
+
+
+def evaluate_annotation(capture_dir: Path, storage_root: Path, clip: str,
+                        reader: Callable[[Path], Any] | None = None) -> dict[str, float]:
+    """Evaluate whichever products of ``clip`` exist under ``storage_root``
+    (``<root>/<asset key>/<clip>.parquet``, the product IO manager's layout).
+
+    ``reader`` reads one product file; the CLI passes the IO manager's ``read_product``. The
+    default reads it with ``eh_core.capture.groundtruth.read_product_file`` and the asset's
+    known class (no Dagster needed).
+    """
+    from eh_core.capture.groundtruth import read_product_file
+
+    classes = product_classes()
+    products: dict[str, Any] = {}
+    for key in evaluators():
+        path = Path(storage_root) / key / f"{clip}.parquet"
+        if path.is_file():
+            products[key] = reader(path) if reader is not None else read_product_file(path, classes[key])
+    return evaluate_products(Path(capture_dir), products)
