@@ -1,0 +1,99 @@
+"""The structure of the paper's Table 2 on synthetic clips with ground truth: 3D pose error (cm)
+with 4, 8 and 12 exo cameras (all losses of eq. 1), and with 12 cameras each loss ablated in turn.
+
+    .venv/bin/python benchmarks/annotation_accuracy.py [--root /tmp/eh_table2] [--clips tagging:1 fencing:2]
+        [--frames 60]
+
+Clips are generated on demand with ``eh_core.synth.synthesize(..., exo=12, size="sample")`` into
+``--root`` (a few minutes each; reused when present; never committed). Pipeline per clip: gt
+camera poses (the oracle), cylinders, boxes_2d (simulated detector), poses_2d (simulated
+estimator, official cleaning), RANSAC triangulation from an evenly spaced subset of the exo
+ring, eq. 1 refinement. Error: MPJPE over the joints triangulation found valid (the refined
+figure on the same joints), mean over clips weighted by joints. Prints a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+
+from eh_core.boxes import propose_boxes, refine_boxes
+from eh_core.camera_poses import camera_poses_from_ground_truth
+from eh_core.capture import read_manifest
+from eh_core.cylinders import compute_cylinders
+from eh_core.detection import SimulatedDetector
+from eh_core.evaluation.poses import joint_errors_m
+from eh_core.pose2d import SimulatedPoseEstimator
+from eh_core.pose_refinement import RefinementWeights
+from eh_core.poses import TriangulationSettings, estimate_poses_2d, refine_poses, triangulate_poses
+
+ABLATIONS = ("limb", "symmetry", "temporal")  # regularisation (the data term) cannot be removed
+
+
+def ensure_clip(root: Path, scene: str, seed: int, frames: int) -> Path:
+    from eh_core.synth import synthesize
+
+    out = root / f"{scene}_s{seed:02d}_exo12"
+    if not (out / "metadata.json").is_file():
+        t0 = time.perf_counter()
+        synthesize(out, scene, seed=seed, frames=frames, exo=12, size="sample")
+        print(f"# synthesized {out} in {time.perf_counter() - t0:.0f} s", flush=True)
+    return out
+
+
+def poses2d_of(clip: Path):
+    manifest = read_manifest(clip)
+    cameras = camera_poses_from_ground_truth(clip)
+    cyl = compute_cylinders(cameras, {str(k): int(v) for k, v in manifest.wearers.items()})
+    proposals = propose_boxes(cyl, cameras, manifest)
+    boxes = refine_boxes(proposals, SimulatedDetector().detect(manifest, views=sorted(set(proposals.view.tolist()))))
+    return manifest, cameras, estimate_poses_2d(manifest, boxes, SimulatedPoseEstimator())
+
+
+def errors(clip, manifest, cameras, p2, n_cams: int, weights: RefinementWeights | None):
+    """(triangulated errors, refined errors) over the valid joints, metres."""
+    exo = manifest.exo_cameras
+    pick = [exo[i] for i in np.round(np.linspace(0, len(exo), n_cams, endpoint=False)).astype(int)]
+    p3 = triangulate_poses(p2, cameras, manifest, TriangulationSettings(exo_views=tuple(pick)))
+    tri = joint_errors_m(np.where(p3.valid[..., None], p3.joints, np.nan), p3.person, p3.frame, clip)
+    if weights is None:
+        return tri[np.isfinite(tri)], None
+    refined = refine_poses(p3, weights)
+    ref = joint_errors_m(refined.joints, refined.person, refined.frame, clip)
+    ref = np.where(refined.observed, ref, np.nan)
+    return tri[np.isfinite(tri)], ref[np.isfinite(ref)]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--root", type=Path, default=Path("/tmp/eh_table2"))
+    parser.add_argument("--clips", nargs="+", default=["tagging:1", "fencing:2"], help="scene:seed")
+    parser.add_argument("--frames", type=int, default=60)
+    args = parser.parse_args()
+    args.root.mkdir(parents=True, exist_ok=True)
+    clips = [ensure_clip(args.root, s.split(":")[0], int(s.split(":")[1]), args.frames) for s in args.clips]
+    full = RefinementWeights()
+    rows: list[tuple[str, list, list]] = []
+    configs = [(f"{n} exo, all losses", n, full) for n in (4, 8, 12)]
+    configs += [(f"12 exo, no {name}", 12, dataclasses.replace(full, **{name: 0.0})) for name in ABLATIONS]
+    prepared = [(clip, *poses2d_of(clip)) for clip in clips]
+    for label, n, weights in configs:
+        tri_all, ref_all = [], []
+        for clip, manifest, cameras, p2 in prepared:
+            tri, ref = errors(clip, manifest, cameras, p2, n, weights)
+            tri_all.append(tri)
+            ref_all.append(ref)
+        rows.append((label, tri_all, ref_all))
+    print(f"\n{'setting':<24} {'triangulated cm':>16} {'refined cm':>11} {'joints':>7}")
+    for label, tri_all, ref_all in rows:
+        tri, ref = np.concatenate(tri_all), np.concatenate(ref_all)
+        print(f"{label:<24} {100 * tri.mean():>16.2f} {100 * ref.mean():>11.2f} {ref.size:>7d}")
+    print(f"# clips: {', '.join(c.name for c in clips)}; MPJPE over the joints triangulation found valid")
+
+
+if __name__ == "__main__":
+    main()

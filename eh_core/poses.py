@@ -1,0 +1,313 @@
+"""2D keypoints, triangulated and refined 3D poses of a clip (paper sec. 3, "2D / 3D human pose").
+
+``estimate_poses_2d``: a top-down estimator (``eh_core.pose2d``) inside every visible
+``boxes_2d`` box of the exo and ego RGB views, then the official cleaning rules.
+``triangulate_poses``: per (person, frame, joint) the 2D points of every view whose box of that
+person survived cleaning (confident keypoints only, NaN elsewhere), RANSAC-triangulated
+(``eh_core.triangulation``) in one call for the whole clip. Exo cameras only by default, as the
+official code does for 3D pose; ``use_ego_rgb`` adds the ego RGB views (cameras move, so then one
+call per frame).
+``refine_poses``: eq. 1 per person over the whole clip (``eh_core.pose_refinement``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import cv2
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from eh_core.boxes import Boxes2D
+from eh_core.camera_poses import CameraPoses
+from eh_core.capture.manifest import ClipManifest
+from eh_core.pose2d.cleaning import CleaningSettings, clean_poses
+from eh_core.pose2d.interface import PoseEstimator2D
+from eh_core.pose_refinement import RefinementWeights, refine_track
+from eh_core.products import Product
+from eh_core.skeleton import LIMB_JOINTS, LIMB_NAMES, limb_length_cov
+from eh_core.triangulation import DEFAULT_INLIER_THRESHOLD_PX, triangulate
+
+NUM_JOINTS = 17
+
+
+@dataclasses.dataclass(frozen=True)
+class Poses2D(Product):
+    """One row per (view, frame, person) box given to the estimator (N rows).
+
+    Columns:
+        view, frame, person  (N,) str / int / int  person = wearer id (from boxes_2d)
+        box         (N, 4) f8        the box given to the estimator ``[x0, y0, x1, y1]``
+        keypoints   (N, 17, 3) f8    the estimator's ``x, y, conf`` (pixels; NaN: no estimate)
+        confident   (N, 17) bool     conf >= the view's threshold
+        kept        (N,) bool        the person-view survived cleaning
+        reason      (N,) str         "" when kept, else no_estimate / few_keypoints / duplicate
+        is_ego      (N,) bool        an ego RGB view (the ego threshold applied)
+    Attributes:
+        estimator  the estimator's source; cleaning  CleaningSettings as a dict
+    """
+
+    SCHEMA_VERSION = 1
+
+    view: np.ndarray
+    frame: np.ndarray
+    person: np.ndarray
+    box: np.ndarray
+    keypoints: np.ndarray
+    confident: np.ndarray
+    kept: np.ndarray
+    reason: np.ndarray
+    is_ego: np.ndarray
+    estimator: str
+    cleaning: dict
+
+
+@dataclasses.dataclass(frozen=True)
+class Poses3D(Product):
+    """One row per (person, frame) over every person of poses_2d and every clip frame (N rows).
+
+    Columns:
+        person, frame          (N,) int
+        joints                 (N, 17, 3) f8  world, metres; NaN where not valid
+        valid                  (N, 17) bool   enough inlier views
+        observed               (N, 17, C) bool views that offered a 2D point
+        inliers                (N, 17, C) bool views within the inlier threshold
+        reprojection_error_px  (N, 17) f8     mean over the inlier views; NaN where not valid
+    Attributes:
+        views     the C view ids, column order of observed / inliers
+        settings  TriangulationSettings as a dict
+    """
+
+    SCHEMA_VERSION = 1
+
+    person: np.ndarray
+    frame: np.ndarray
+    joints: np.ndarray
+    valid: np.ndarray
+    observed: np.ndarray
+    inliers: np.ndarray
+    reprojection_error_px: np.ndarray
+    views: list
+    settings: dict
+
+    def track(self, person: int) -> tuple[np.ndarray, np.ndarray]:
+        """(frames (T,), joints (T, 17, 3)) of one person, frames ascending."""
+        rows = np.flatnonzero(self.person == person)
+        rows = rows[np.argsort(self.frame[rows])]
+        return self.frame[rows], self.joints[rows]
+
+
+@dataclasses.dataclass(frozen=True)
+class Poses3DRefined(Product):
+    """One row per (person, frame), rows as in Poses3D (N rows).
+
+    Columns:
+        person, frame  (N,) int
+        joints         (N, 17, 3) f8  refined, world metres (gaps filled; NaN only for a joint
+                                      never triangulated in the person's track)
+        observed       (N, 17) bool   the joint was valid in poses_3d (the refinement's data)
+    Attributes:
+        weights       RefinementWeights as a dict; temporal_order  1 or 2
+        limb_names    the L limbs (eh_core.skeleton)
+        limb_lengths  {person: (L,) fitted lengths, metres}
+        reports       {person: {success, message, num_evaluations, terms}}
+    """
+
+    SCHEMA_VERSION = 1
+
+    person: np.ndarray
+    frame: np.ndarray
+    joints: np.ndarray
+    observed: np.ndarray
+    weights: dict
+    temporal_order: int
+    limb_names: list
+    limb_lengths: dict
+    reports: dict
+
+    def track(self, person: int) -> tuple[np.ndarray, np.ndarray]:
+        rows = np.flatnonzero(self.person == person)
+        rows = rows[np.argsort(self.frame[rows])]
+        return self.frame[rows], self.joints[rows]
+
+
+@dataclasses.dataclass(frozen=True)
+class TriangulationSettings:
+    """Defaults: ``eh_core.triangulation`` (the official angular threshold at f = 1,000 px)."""
+
+    inlier_threshold_px: float = DEFAULT_INLIER_THRESHOLD_PX
+    min_views: int = 2
+    method: str = "ransac"
+    use_ego_rgb: bool = False  # official code: exo cameras only for 3D pose
+    exo_views: tuple[str, ...] | None = None  # None: every exo camera (benchmarks pick subsets)
+
+
+# ------------------------------------------------------------------------------ 2D
+
+
+def _is_ego_rgb(manifest: ClipManifest) -> dict[str, bool | None]:
+    """view -> True (ego RGB), False (exo), None (other streams: not estimated)."""
+    out: dict[str, bool | None] = {}
+    for view, kind, stream in zip(manifest.view, manifest.kind, manifest.stream):
+        out[str(view)] = False if kind == "exo" else (True if stream == "rgb" else None)
+    return out
+
+
+def estimate_poses_2d(manifest: ClipManifest, boxes: Boxes2D, estimator: PoseEstimator2D,
+                      settings: CleaningSettings = CleaningSettings()) -> Poses2D:
+    """Keypoints in every visible box of the exo and ego RGB views, then cleaning."""
+    ego_of = _is_ego_rgb(manifest)
+    role = np.array([ego_of.get(str(v)) for v in boxes.view], dtype=object)
+    rows = np.flatnonzero(np.asarray(boxes.visible, bool) & np.array([r is not None for r in role], bool))
+    view, frame, person = boxes.view[rows], boxes.frame[rows].astype(np.int64), boxes.person[rows].astype(np.int64)
+    box = boxes.boxes[rows]
+    is_ego = np.array([bool(r) for r in role[rows]], dtype=bool)
+    keypoints = np.asarray(estimator.estimate(manifest, view, frame, box), dtype=np.float64).reshape(-1, NUM_JOINTS, 3)
+    cleaned = clean_poses(view, frame, box, keypoints, is_ego, settings)
+    return Poses2D(view=np.asarray(view, dtype=str), frame=frame, person=person, box=box, keypoints=keypoints,
+                   confident=cleaned.confident, kept=cleaned.kept, reason=cleaned.reason, is_ego=is_ego,
+                   estimator=str(estimator.source), cleaning=dataclasses.asdict(settings))
+
+
+# ------------------------------------------------------------------------------ 3D
+
+
+def triangulate_poses(poses2d: Poses2D, camera_poses: CameraPoses, manifest: ClipManifest,
+                      settings: TriangulationSettings = TriangulationSettings()) -> Poses3D:
+    """RANSAC triangulation of every (person, frame, joint) of the clip."""
+    exo = list(settings.exo_views) if settings.exo_views is not None else manifest.exo_cameras
+    views = [v for v in exo if v in set(camera_poses.views())]
+    if settings.use_ego_rgb:
+        views += [v for v, ego in _is_ego_rgb(manifest).items() if ego]
+    if len(views) < 2:
+        raise ValueError(f"poses_3d: {len(views)} posed views to triangulate from in {manifest.root}")
+    persons = np.unique(poses2d.person).astype(np.int64)
+    frames = np.asarray(sorted(int(f) for f in manifest.frames), dtype=np.int64)
+    P, T, C = len(persons), len(frames), len(views)
+    points = np.full((C, P, T, NUM_JOINTS, 2), np.nan)
+    conf = np.zeros((C, P, T, NUM_JOINTS))
+    view_col = {v: c for c, v in enumerate(views)}
+    person_row = {int(p): i for i, p in enumerate(persons)}
+    frame_col = {int(f): i for i, f in enumerate(frames)}
+    for i in np.flatnonzero(poses2d.kept):
+        c = view_col.get(str(poses2d.view[i]))
+        t = frame_col.get(int(poses2d.frame[i]))
+        if c is None or t is None:
+            continue
+        ok = poses2d.confident[i]
+        p = person_row[int(poses2d.person[i])]
+        points[c, p, t, ok] = poses2d.keypoints[i, ok, :2]
+        conf[c, p, t, ok] = poses2d.keypoints[i, ok, 2]
+    joints = np.full((P, T, NUM_JOINTS, 3), np.nan)
+    valid = np.zeros((P, T, NUM_JOINTS), bool)
+    inliers = np.zeros((C, P, T, NUM_JOINTS), bool)
+    error = np.full((P, T, NUM_JOINTS), np.nan)
+    kwargs = dict(method=settings.method, inlier_threshold_px=settings.inlier_threshold_px,
+                  min_views=settings.min_views)
+    static = all(camera_poses.is_static(v) for v in views)
+    # Static cameras: the whole clip in one call; moving ego cameras: one call per frame.
+    batches = [(slice(None), frames[0] if T else -1)] if static else [(slice(t, t + 1), f) for t, f in enumerate(frames)]
+    for sl, frame in batches:
+        cams, cols = [], []
+        for c, v in enumerate(views):
+            try:
+                cams.append(camera_poses.posed_camera(v, int(frame)))
+                cols.append(c)
+            except KeyError:  # an ego frame without a pose
+                continue
+        if len(cams) < 2 or P == 0 or T == 0:
+            continue
+        pts = points[cols][:, :, sl]
+        shape = pts.shape[1:4]
+        result = triangulate(pts.reshape(len(cols), -1, 2), cams, conf[cols][:, :, sl].reshape(len(cols), -1), **kwargs)
+        joints[:, sl] = result.points3d.reshape(*shape, 3)
+        valid[:, sl] = result.valid.reshape(shape)
+        error[:, sl] = result.reprojection_error_px.reshape(shape)
+        inl = np.zeros((C, *shape), bool)
+        inl[cols] = result.inliers.reshape(len(cols), *shape)
+        inliers[:, :, sl] = inl
+    observed = conf > 0
+    return Poses3D(
+        person=np.repeat(persons, T), frame=np.tile(frames, P), joints=joints.reshape(-1, NUM_JOINTS, 3),
+        valid=valid.reshape(-1, NUM_JOINTS),
+        observed=np.moveaxis(observed, 0, -1).reshape(-1, NUM_JOINTS, C),
+        inliers=np.moveaxis(inliers, 0, -1).reshape(-1, NUM_JOINTS, C),
+        reprojection_error_px=error.reshape(-1, NUM_JOINTS), views=views, settings=dataclasses.asdict(settings),
+    )
+
+
+def inlier_ratio(poses3d: Poses3D) -> float:
+    """Inlier views / observed views over the valid joints (NaN when none)."""
+    observed = poses3d.observed[poses3d.valid].sum()
+    return float(poses3d.inliers[poses3d.valid].sum() / observed) if observed else float("nan")
+
+
+# ------------------------------------------------------------------------------ refinement
+
+
+def refine_poses(poses3d: Poses3D, weights: RefinementWeights = RefinementWeights(),
+                 temporal_order: int = 2) -> Poses3DRefined:
+    """Eq. 1 per person over the whole clip; the data term uses the valid joints of poses_3d."""
+    out_joints = np.full_like(poses3d.joints, np.nan)
+    lengths, reports = {}, {}
+    for person in np.unique(poses3d.person):
+        rows = np.flatnonzero(poses3d.person == person)
+        rows = rows[np.argsort(poses3d.frame[rows])]
+        track = np.where(poses3d.valid[rows][..., None], poses3d.joints[rows], np.nan)
+        # One BLAS thread: the solver's banded Cholesky of a few thousand unknowns runs ~30x slower
+        # with OpenBLAS threads on a loaded 2-core machine (measured: 0.2 s vs 4-12 s per track).
+        with threadpool_limits(limits=1, user_api="blas"):
+            result = refine_track(track, weights, poses3d.valid[rows].astype(float), temporal_order=temporal_order)
+        out_joints[rows] = result.poses
+        lengths[str(int(person))] = result.limb_lengths.tolist()
+        reports[str(int(person))] = {"success": bool(result.success), "message": result.message,
+                                     "num_evaluations": int(result.num_evaluations), "terms": result.terms}
+    return Poses3DRefined(person=poses3d.person.copy(), frame=poses3d.frame.copy(), joints=out_joints,
+                          observed=poses3d.valid.copy(), weights=dataclasses.asdict(weights),
+                          temporal_order=int(temporal_order), limb_names=list(LIMB_NAMES),
+                          limb_lengths=lengths, reports=reports)
+
+
+def limb_cov_per_person(joints: np.ndarray, person: np.ndarray, frame: np.ndarray) -> dict[int, np.ndarray]:
+    """{person: (L,) coefficient of variation of each limb length over the clip}."""
+    out = {}
+    for p in np.unique(person):
+        rows = np.flatnonzero(person == p)
+        out[int(p)] = limb_length_cov(joints[rows[np.argsort(frame[rows])]], LIMB_JOINTS)
+    return out
+
+
+# ------------------------------------------------------------------------------ thumbnail
+
+COCO_BONES = np.concatenate([LIMB_JOINTS, [[5, 7], [6, 8]]])  # limbs (arms included)
+
+
+def skeleton_thumbnail(manifest: ClipManifest, poses2d: Poses2D, view: str | None = None,
+                       frame: int | None = None, max_width: int = 384) -> tuple[bytes, str, int]:
+    """PNG of one view and frame (default: first exo camera, middle frame) with the confident
+    keypoints of the kept person-views drawn in the person's colour. Returns (png, view, frame)."""
+    from pathlib import Path
+
+    from eh_core.drawing import draw_box, encode_png, person_colour
+
+    views = [str(v) for v in manifest.view]
+    view = view or (manifest.exo_cameras[0] if manifest.exo_cameras else views[0])
+    frame = int(frame if frame is not None else manifest.frames[len(manifest.frames) // 2])
+    path = Path(manifest.root) / str(manifest.image_dir[views.index(view)]) / f"{frame:05d}.jpg"
+    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if image is None:
+        raise ValueError(f"{path}: cannot be read as an image for the thumbnail")
+    for i in np.flatnonzero((poses2d.view == view) & (poses2d.frame == frame)):
+        colour = person_colour(int(poses2d.person[i]))
+        draw_box(image, poses2d.box[i], colour, label=str(int(poses2d.person[i])), thickness=1,
+                 dashed=not bool(poses2d.kept[i]))
+        if not poses2d.kept[i]:
+            continue
+        xy, ok = poses2d.keypoints[i, :, :2], poses2d.confident[i]
+        for a, b in COCO_BONES:
+            if ok[a] and ok[b]:
+                cv2.line(image, tuple(int(round(v)) for v in xy[a]), tuple(int(round(v)) for v in xy[b]),
+                         colour, 1, cv2.LINE_AA)
+        for j in np.flatnonzero(ok):
+            cv2.circle(image, tuple(int(round(v)) for v in xy[j]), 2, colour, -1, cv2.LINE_AA)
+    return encode_png(image, max_width), view, frame

@@ -1,0 +1,89 @@
+"""poses_2d -> poses_3d -> poses_3d_refined materialized by Dagster on both sample clips (camera
+poses: the gt oracle written through the IO manager), their checks, metadata and stored
+products, the ground-truth evaluation, and the triangulation input rules."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import dagster as dg
+import numpy as np
+import pytest
+
+from eh_assets.assets._clip_asset import PRODUCT_IO_MANAGER_KEY
+from eh_assets.assets.boxes_2d import boxes_2d
+from eh_assets.assets.cylinders import cylinders
+from eh_assets.assets.manifest import clip_manifest
+from eh_assets.assets.poses_2d import poses_2d
+from eh_assets.assets.poses_3d import poses_3d
+from eh_assets.assets.poses_3d_refined import poses_3d_refined
+from eh_assets.definitions import build_resources
+from eh_assets.io_manager import read_product, write_product
+from eh_assets.partitions import CLIPS, clips_partitions
+from eh_core.camera_poses import camera_poses_from_ground_truth
+from eh_core.capture import discover_captures
+from eh_core.capture.layout import read_manifest
+from eh_core.evaluation.poses import evaluate_poses_3d, evaluate_poses_3d_refined
+from eh_core.poses import Poses2D, Poses3D, Poses3DRefined, triangulate_poses
+
+DATA = Path(__file__).resolve().parents[1] / "data_samples"
+
+
+@pytest.fixture(scope="module")
+def materialized(tmp_path_factory):
+    storage = tmp_path_factory.mktemp("storage")
+    keys = discover_captures(DATA)
+    source = dg.AssetSpec("camera_poses", partitions_def=clips_partitions).with_io_manager_key(PRODUCT_IO_MANAGER_KEY)
+    results = {}
+    with dg.instance_for_test() as instance:
+        instance.add_dynamic_partitions(CLIPS, list(keys))
+        for key, folder in keys.items():
+            write_product(camera_poses_from_ground_truth(folder), storage / "camera_poses" / f"{key}.parquet")
+            results[key] = (Path(folder), dg.materialize(
+                [clip_manifest, source, cylinders, boxes_2d, poses_2d, poses_3d, poses_3d_refined],
+                instance=instance, partition_key=key, raise_on_error=False,
+                resources=build_resources(data_root=DATA, storage_root=storage)))
+    return storage, results
+
+
+def test_both_sample_clips_materialize_and_refinement_lowers_mpjpe(materialized):
+    storage, results = materialized
+    assert len(results) == 2
+    for key, (folder, result) in results.items():
+        assert result.success, key
+        p2 = read_product(storage / "poses_2d" / f"{key}.parquet")
+        p3 = read_product(storage / "poses_3d" / f"{key}.parquet")
+        pr = read_product(storage / "poses_3d_refined" / f"{key}.parquet")
+        assert isinstance(p2, Poses2D) and isinstance(p3, Poses3D) and isinstance(pr, Poses3DRefined)
+        assert p2.kept.mean() > 0.9 and p3.valid.mean() > 0.9  # simulated estimator, gt cameras
+        assert p3.views == read_manifest(folder).exo_cameras  # exo only by default
+        checks = {e.asset_check_key.name: e for e in result.get_asset_check_evaluations()}
+        for name in ("kept_fraction", "inlier_ratio", "reprojection_error", "limb_length_cov", "change_vs_poses_3d"):
+            assert checks[name].passed, (key, name, checks[name].metadata)
+        before = evaluate_poses_3d(p3, folder)["mpjpe_m"]
+        after = evaluate_poses_3d_refined(pr, folder)["mpjpe_refined_m"]
+        # measured 4.3 -> 3.1 cm (tagging) and 3.9 -> 2.4 cm (fencing); the bounds leave room for
+        # other seeds of RANSAC without letting a broken stage through
+        assert 0.005 < before < 0.08 and after < before, (key, before, after)
+        meta3 = result.asset_materializations_for_node("poses_3d")[0].metadata
+        assert meta3["gt_mpjpe_m"].value == pytest.approx(before)
+        meta2 = result.asset_materializations_for_node("poses_2d")[0].metadata
+        assert "data:image/png;base64," in meta2["thumbnail"].value
+
+
+def test_dropped_person_views_and_unconfident_joints_do_not_reach_triangulation(materialized):
+    storage, results = materialized
+    key, (folder, _) = sorted(results.items())[0]
+    p2 = read_product(storage / "poses_2d" / f"{key}.parquet")
+    manifest = read_manifest(folder)
+    cam = manifest.exo_cameras[0]
+    kept = p2.kept & (p2.view != cam)  # drop every person-view of one camera
+    confident = p2.confident.copy()
+    confident[:, 0] = False  # and every nose
+    p3 = triangulate_poses(dataclasses.replace(p2, kept=kept, confident=confident),
+                           camera_poses_from_ground_truth(folder), manifest)
+    c = p3.views.index(cam)
+    assert not p3.observed[:, :, c].any() and not p3.inliers[:, :, c].any()
+    assert not p3.valid[:, 0].any() and np.isnan(p3.joints[:, 0]).all()
+    assert p3.valid[:, 5:].mean() > 0.9  # the other cameras still triangulate the body
