@@ -6,9 +6,9 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import typer
-from capture_factory import write_capture
 from dagster_server import eh_ui_server
 from typer.testing import CliRunner
 
@@ -17,8 +17,10 @@ from eh_assets.graphql_client import DagsterGraphQL
 from eh_assets.io_manager import read_product
 from eh_assets.automation import AUTOMATION_SENSOR_NAME
 from eh_assets.sensors import clip_folder_sensor
+from eh_core.capture import read_manifest
 
-CLIPS = ("tagging_s01", "fencing_s02")
+CLIPS = ("tagging_s01", "fencing_s02")  # the sample clips in data_samples/
+DATA_SAMPLES = Path(__file__).resolve().parents[1] / "data_samples"
 # A throwaway app: the lead registers `backfill` in eh_assets/cli/__init__.py.
 BACKFILL_APP = "import typer; from eh_assets.cli.backfill import backfill; app = typer.Typer(); app.command()(backfill); app()"
 BACKFILL_TIMEOUT_S = 240
@@ -36,8 +38,8 @@ def test_backfill_over_both_clips_on_a_running_server(tmp_path):
         # clip, and automation would start the (slow) downstream stages after clip_manifest.
         for sensor in (clip_folder_sensor.name, AUTOMATION_SENSOR_NAME):
             assert client.stop_sensor(repository, sensor) == "STOPPED"
-        for clip in CLIPS:
-            write_capture(data / clip)
+        for clip in CLIPS:  # linked in only now, so no sensor tick sees them first
+            (data / clip).symlink_to(DATA_SAMPLES / clip, target_is_directory=True)
 
         proc = subprocess.run(
             [sys.executable, "-c", BACKFILL_APP, "--assets", "clip_manifest", "--all",
@@ -55,7 +57,8 @@ def test_backfill_over_both_clips_on_a_running_server(tmp_path):
         assert all(len(runs) == 1 for runs in materialized.values())  # one run per clip, no duplicates
     for clip in CLIPS:
         manifest = read_product(storage / "clip_manifest" / f"{clip}.parquet")
-        assert manifest.clip == clip and len(manifest.exo_cameras) == 2  # write_capture's default rig
+        assert manifest.clip == clip
+        assert manifest.exo_cameras == read_manifest(DATA_SAMPLES / clip).exo_cameras
 
 
 def test_backfill_refuses_bad_arguments_without_a_server():

@@ -19,13 +19,12 @@ from pathlib import Path
 
 import dagster as dg
 import pytest
-from capture_factory import write_capture
 from dagster_server import free_port
 
 from eh_assets.partitions import CLIPS as CLIPS_DEF
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
-CLIPS = ("tagging_s01", "fencing_s02")
+CLIPS = ("tagging_s01", "fencing_s02")  # the sample clips in data_samples/
 RUN_TIMEOUT_S = 240
 LOCK_ERRORS = ("deadlock", "could not serialize", "database is locked", "lock timeout", "LockNotAvailable")
 
@@ -120,8 +119,9 @@ def test_parallel_multiprocess_backfill_on_postgres(tmp_path, postgres, monkeypa
     home, data, storage = tmp_path / "home", tmp_path / "data", tmp_path / "storage"
     home.mkdir()
     shutil.copyfile(PROJECT_ROOT / "dagster-postgres.yaml", home / "dagster.yaml")
+    data.mkdir()
     for clip in CLIPS:
-        write_capture(data / clip)
+        (data / clip).symlink_to(PROJECT_ROOT / "data_samples" / clip, target_is_directory=True)
     env = {**os.environ, **postgres.env(), "DAGSTER_HOME": str(home), "EH_DATA_ROOT": str(data),
            "EH_STORAGE_ROOT": str(storage)}
     for name, value in env.items():
