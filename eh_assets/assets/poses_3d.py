@@ -12,6 +12,7 @@ from pydantic import Field
 from eh_assets.assets._clip_asset import clip_asset
 from eh_core.camera_poses import CameraPoses
 from eh_core.capture import ClipManifest
+from eh_core.evaluation.camera_poses import world_to_ground_truth
 from eh_core.evaluation.poses import evaluate_poses_3d
 from eh_core.poses import Poses2D, TriangulationSettings, inlier_ratio, triangulate_poses
 
@@ -50,7 +51,9 @@ def poses_3d(context: dg.AssetExecutionContext, config: Poses3DConfig, clip_mani
         "inlier_ratio": ratio, "reprojection_error_px_median": median_error, "poses_source": camera_poses.source,
     }
     if clip_manifest.has_gt:
-        metadata.update({f"gt_{k}": float(v) for k, v in evaluate_poses_3d(poses, Path(clip_manifest.root)).items()})
+        gt_dir = Path(clip_manifest.root)
+        figures = evaluate_poses_3d(poses, gt_dir, world_to_ground_truth(camera_poses, gt_dir))
+        metadata.update({f"gt_{k}": float(v) for k, v in figures.items()})
     yield dg.Output(poses, metadata=metadata)
     yield dg.AssetCheckResult(check_name=CHECK_INLIERS, passed=bool(ratio >= config.min_inlier_ratio),
                               severity=dg.AssetCheckSeverity.WARN,

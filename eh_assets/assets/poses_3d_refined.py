@@ -10,7 +10,9 @@ import numpy as np
 from pydantic import Field
 
 from eh_assets.assets._clip_asset import clip_asset
+from eh_core.camera_poses import CameraPoses
 from eh_core.capture import ClipManifest
+from eh_core.evaluation.camera_poses import world_to_ground_truth
 from eh_core.evaluation.poses import evaluate_poses_3d_refined
 from eh_core.pose_refinement import RefinementWeights
 from eh_core.poses import Poses3D, limb_cov_per_person, refine_poses
@@ -38,7 +40,7 @@ class Poses3DRefinedConfig(dg.Config):
     ],
 )
 def poses_3d_refined(context: dg.AssetExecutionContext, config: Poses3DRefinedConfig, clip_manifest: ClipManifest,
-                     poses_3d: Poses3D):
+                     camera_poses: CameraPoses, poses_3d: Poses3D):
     """One sparse least-squares problem per person track (eq. 1)."""
     weights = RefinementWeights(limb=config.limb, symmetry=config.symmetry, temporal=config.temporal,
                                 regularisation=config.regularisation)
@@ -57,7 +59,9 @@ def poses_3d_refined(context: dg.AssetExecutionContext, config: Poses3DRefinedCo
         "change_m_mean": mean_change, "converged": all(r["success"] for r in refined.reports.values()),
     }
     if clip_manifest.has_gt:
-        metadata.update({f"gt_{k}": float(v) for k, v in evaluate_poses_3d_refined(refined, Path(clip_manifest.root)).items()})
+        gt_dir = Path(clip_manifest.root)  # camera_poses: only to compare with gt in gt's world
+        figures = evaluate_poses_3d_refined(refined, gt_dir, world_to_ground_truth(camera_poses, gt_dir))
+        metadata.update({f"gt_{k}": float(v) for k, v in figures.items()})
     yield dg.Output(refined, metadata=metadata)
     yield dg.AssetCheckResult(check_name=CHECK_LIMB_COV, passed=bool(max_cov <= config.max_limb_cov),
                               severity=dg.AssetCheckSeverity.WARN,

@@ -14,7 +14,7 @@ from typing import Any
 
 from eh_core.evaluation import poses
 from eh_core.evaluation.boxes import evaluate_boxes
-from eh_core.evaluation.camera_poses import evaluate_camera_poses
+from eh_core.evaluation.camera_poses import evaluate_camera_poses, world_to_ground_truth
 
 
 def evaluators() -> dict[str, Callable[[Any, Path], dict[str, float]]]:
@@ -38,9 +38,16 @@ def evaluate_products(capture_dir: Path, products: Mapping[str, Any]) -> dict[st
     gt_dir = Path(capture_dir) / "gt"
     if not gt_dir.is_dir():
         raise CaptureFormatError(gt_dir, "no ground truth folder: only synthetic clips can be evaluated")
+    # 3D products live in camera_poses' world: compare them through the rig alignment to gt.
+    world_to_gt = (world_to_ground_truth(products["camera_poses"], Path(capture_dir))
+                   if "camera_poses" in products else None)
     result: dict[str, float] = {}
     for key, evaluate in evaluators().items():
-        if key in products:
+        if key not in products:
+            continue
+        if key in poses.EVALUATORS:
+            result.update(evaluate(products[key], Path(capture_dir), world_to_gt))
+        else:
             result.update(evaluate(products[key], Path(capture_dir)))
     return result
 

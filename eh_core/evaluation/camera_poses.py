@@ -63,6 +63,13 @@ def camera_pose_errors(estimated: CameraPoses, gt_capture_dir: str | Path) -> di
     }
 
 
+def world_to_ground_truth(estimated: CameraPoses, gt_capture_dir: str | Path):
+    """The similarity (``eh_core.alignment.Similarity``) that maps the estimate's world into gt's,
+    from the same rig alignment as the camera errors. Products in the estimate's world (3D poses,
+    meshes) are compared with gt through it; with gt camera poses it is the identity."""
+    return camera_pose_errors(estimated, gt_capture_dir)["similarity"]
+
+
 def evaluate_camera_poses(estimated: CameraPoses, gt_capture_dir: str | Path) -> dict[str, float]:
     """The camera keys of ``eh eval annotation``: median exo rotation (deg) / position (m)
     error, the worst ego rotation / position error over every stream and frame, and

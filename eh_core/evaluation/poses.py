@@ -1,7 +1,10 @@
 """``poses_3d`` / ``poses_3d_refined`` against a synthetic clip's ``gt/joints3d.parquet``.
 
 Rows are paired by (person id, frame): boxes_2d person ids are wearer ids, the same ids as the
-ground truth's ``person_id``. MPJPE is the mean Euclidean joint error in metres.
+ground truth's ``person_id``. MPJPE is the mean Euclidean joint error in metres. The joints live
+in the estimate's world (camera_poses'); ``world_to_gt`` (a Similarity, from
+``eh_core.evaluation.camera_poses.world_to_ground_truth``) maps them into gt's first — without it
+they are compared as they are, which is right only for gt camera poses.
 """
 
 from __future__ import annotations
@@ -36,11 +39,15 @@ def _mean(x: np.ndarray) -> float:
     return float(x.mean()) if x.size else float("nan")
 
 
-def evaluate_poses_3d(poses3d, gt_capture_dir: Path) -> dict[str, float]:
+def _in_gt_world(joints: np.ndarray, world_to_gt) -> np.ndarray:
+    return np.asarray(joints, float) if world_to_gt is None else world_to_gt.apply(np.asarray(joints, float))
+
+
+def evaluate_poses_3d(poses3d, gt_capture_dir: Path, world_to_gt=None) -> dict[str, float]:
     """Keys: ``mpjpe_m`` (valid joints), ``poses3d_valid_fraction`` (valid joints / gt joints of
     the product's rows), ``mpjpe_median_m``."""
-    err = joint_errors_m(np.where(poses3d.valid[..., None], poses3d.joints, np.nan), poses3d.person,
-                         poses3d.frame, gt_capture_dir)
+    joints = _in_gt_world(np.where(poses3d.valid[..., None], poses3d.joints, np.nan), world_to_gt)
+    err = joint_errors_m(joints, poses3d.person, poses3d.frame, gt_capture_dir)
     has_gt = np.isfinite(_gt_joints(poses3d.person, poses3d.frame, gt_capture_dir)).all(axis=2)
     finite = err[np.isfinite(err)]
     return {
@@ -50,11 +57,11 @@ def evaluate_poses_3d(poses3d, gt_capture_dir: Path) -> dict[str, float]:
     }
 
 
-def evaluate_poses_3d_refined(refined, gt_capture_dir: Path) -> dict[str, float]:
+def evaluate_poses_3d_refined(refined, gt_capture_dir: Path, world_to_gt=None) -> dict[str, float]:
     """Keys: ``mpjpe_refined_m`` over the joints poses_3d had (``observed``: the same joints as
     ``mpjpe_m``, so the two compare), ``mpjpe_refined_all_m`` over every refined joint (gaps
     filled by the refinement included)."""
-    err = joint_errors_m(refined.joints, refined.person, refined.frame, gt_capture_dir)
+    err = joint_errors_m(_in_gt_world(refined.joints, world_to_gt), refined.person, refined.frame, gt_capture_dir)
     return {"mpjpe_refined_m": _mean(np.where(refined.observed, err, np.nan)), "mpjpe_refined_all_m": _mean(err)}
 
 
