@@ -33,22 +33,6 @@ from eh_core.skeleton import (  # noqa: E402
 )
 
 
-def corrupt(truth, seed, noise_m=0.015, outlier_rate=0.05, gap_rate=0.08):
-    rng = np.random.default_rng(seed)
-    T, J = truth.shape[:2]
-    observed = truth + rng.normal(0.0, noise_m, truth.shape)
-    outlier = rng.random((T, J)) < outlier_rate
-    offset = rng.normal(size=(outlier.sum(), 3))
-    offset *= (rng.uniform(0.2, 0.5, outlier.sum()) / np.linalg.norm(offset, axis=1))[:, None]
-    observed[outlier] += offset
-    gap = np.zeros((T, J), bool)
-    while gap.mean() < gap_rate:
-        j, t0 = rng.integers(J), rng.integers(T)
-        gap[t0 : t0 + rng.integers(3, 21), j] = True
-    observed[gap] = np.nan
-    return observed, outlier & ~gap, gap
-
-
 def asymmetry_mm(poses) -> float:
     lengths = limb_lengths(poses)
     pairs = SYMMETRIC_LIMB_PAIRS
@@ -76,7 +60,7 @@ def main() -> None:
           f"OPENBLAS_NUM_THREADS={os.environ['OPENBLAS_NUM_THREADS']}")
     header = f"{'setting':<32} {'MPJPE':>6} {'gaps':>6} {'outl.':>6} {'CoV %':>6} {'asym':>6} {'iter':>5} {'time s':>7}"
     print(header + "\n" + f"{'(mm unless noted)':<32}")
-    inputs = [corrupt(truth, seed) for seed in range(args.seeds)]
+    inputs = [corrupt_track(truth, seed) for seed in range(args.seeds)]
     rows = [("input (observed joints)", [mpjpe(o, truth) * 1000 for o, _, _ in inputs], [np.nan],
              [mpjpe(o[m], truth[m]) * 1000 for o, m, _ in inputs],
              [np.nanmean(limb_length_cov(o)) * 100 for o, _, _ in inputs],

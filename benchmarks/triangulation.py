@@ -32,17 +32,6 @@ from eh_core.skeleton import walking_skeleton  # noqa: E402
 from eh_core.triangulation import triangulate  # noqa: E402
 
 
-def look_at(centre: np.ndarray, target=(0.0, 0.0, 1.0)) -> np.ndarray:
-    z = np.asarray(target, float) - centre
-    z /= np.linalg.norm(z)
-    x = np.cross(z, (0.0, 0.0, 1.0))
-    x /= np.linalg.norm(x)
-    T = np.eye(4)
-    T[:3, :3] = np.stack([x, np.cross(z, x), z])
-    T[:3, 3] = -T[:3, :3] @ centre
-    return T
-
-
 def ring(num_cameras: int) -> list[PosedCamera]:
     cams = []
     for k in range(num_cameras):
@@ -51,7 +40,7 @@ def ring(num_cameras: int) -> list[PosedCamera]:
         f = 1000.0 + 20 * k
         K = np.array([[f, 0, 960], [0, f, 540], [0, 0, 1.0]])
         model = OpenCVCamera(K, (-0.2, 0.08, 0.001, -0.001, -0.01), 1920, 1080)
-        cams.append(PosedCamera(model, look_at(centre)))
+        cams.append(PosedCamera.look_at(model, centre))
     return cams
 
 

@@ -143,3 +143,24 @@ def walking_skeleton(num_frames: int, fps: float = 30.0, speed_mps: float = 1.2,
         joints[:, _J[f"{side}_eye"]] = head + 0.07 * forward + 0.04 * up + sign * 0.03 * left
         joints[:, _J[f"{side}_ear"]] = head - 0.02 * forward + 0.02 * up + sign * 0.075 * left
     return joints
+
+
+def corrupt_track(truth: np.ndarray, seed: int = 0, noise_m: float = 0.015, outlier_rate: float = 0.05,
+                  gap_rate: float = 0.08) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Triangulation-like errors on a ``(T, J, 3)`` track, for the refinement's tests and benchmark:
+    Gaussian noise (``noise_m``), outliers 20-50 cm off (``outlier_rate`` of the joints) and joints
+    missing in 3-20 frame gaps (``gap_rate``). Returns the observations (NaN = missing), the
+    outlier mask (T, J) (outliers not in a gap) and the gap mask (T, J)."""
+    rng = np.random.default_rng(seed)
+    T, J = truth.shape[:2]
+    observed = truth + rng.normal(0.0, noise_m, truth.shape)
+    outlier = rng.random((T, J)) < outlier_rate
+    offset = rng.normal(size=(outlier.sum(), 3))
+    offset *= (rng.uniform(0.2, 0.5, outlier.sum()) / np.linalg.norm(offset, axis=1))[:, None]
+    observed[outlier] += offset
+    gap = np.zeros((T, J), bool)
+    while gap.mean() < gap_rate:
+        j, t0 = rng.integers(J), rng.integers(T)
+        gap[t0 : t0 + rng.integers(3, 21), j] = True
+    observed[gap] = np.nan
+    return observed, outlier & ~gap, gap

@@ -239,3 +239,14 @@ def test_posed_camera_refuses_non_rotations():
     with pytest.raises(TypeError):
         PosedCamera("not a model", np.eye(4))
     assert PosedCamera(model, np.eye(4)).scaled(0.5).width == W // 2
+
+
+def test_look_at_puts_the_target_at_the_principal_point_and_up_up():
+    K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+    cam = PosedCamera.look_at(PinholeCamera(K, 640, 480), centre=(4.0, -3.0, 1.5), target=(0.0, 0.0, 1.0))
+    np.testing.assert_allclose(cam.center, [4.0, -3.0, 1.5], atol=1e-12)
+    np.testing.assert_allclose(cam.world_to_pixel(np.array([0.0, 0.0, 1.0])), [320.0, 240.0], atol=1e-9)
+    above = cam.world_to_pixel(np.array([0.0, 0.0, 2.0]))
+    assert above[1] < 240.0  # world up is image up (y down)
+    np.testing.assert_allclose(cam.R @ cam.R.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(cam.R) > 0

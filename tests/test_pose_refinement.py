@@ -15,6 +15,7 @@ from eh_core.pose_refinement import (
     refine_track,
 )
 from eh_core.skeleton import (
+    corrupt_track,
     LIMB_JOINTS,
     SYMMETRIC_LIMB_PAIRS,
     limb_length_cov,
@@ -22,24 +23,6 @@ from eh_core.skeleton import (
     mpjpe,
     walking_skeleton,
 )
-
-
-def _corrupt(truth, seed=0, noise_m=0.015, outlier_rate=0.05, gap_rate=0.08):
-    """Triangulation-like errors: 1.5 cm noise, outliers 20-50 cm off, joints missing in
-    3-20 frame gaps. Returns the observations (NaN = missing), and outlier / gap masks."""
-    rng = np.random.default_rng(seed)
-    T, J = truth.shape[:2]
-    observed = truth + rng.normal(0.0, noise_m, truth.shape)
-    outlier = rng.random((T, J)) < outlier_rate
-    offset = rng.normal(size=(outlier.sum(), 3))
-    offset *= (rng.uniform(0.2, 0.5, outlier.sum()) / np.linalg.norm(offset, axis=1))[:, None]
-    observed[outlier] += offset
-    gap = np.zeros((T, J), bool)
-    while gap.mean() < gap_rate:
-        j, t0 = rng.integers(J), rng.integers(T)
-        gap[t0 : t0 + rng.integers(3, 21), j] = True
-    observed[gap] = np.nan
-    return observed, outlier & ~gap, gap
 
 
 def _asymmetry(poses):
@@ -50,7 +33,7 @@ def _asymmetry(poses):
 @pytest.fixture(scope="module")
 def walk():
     truth = walking_skeleton(300)  # 10 s at 30 fps
-    observed, outlier, gap = _corrupt(truth)
+    observed, outlier, gap = corrupt_track(truth)
     return truth, observed, outlier, gap
 
 
@@ -127,7 +110,7 @@ def test_official_velocity_term_is_available(walk, refined):
 
 def test_analytic_jacobian_matches_finite_differences():
     truth = walking_skeleton(12)
-    observed, _, _ = _corrupt(truth, seed=3, gap_rate=0.05)
+    observed, _, _ = corrupt_track(truth, seed=3, gap_rate=0.05)
     poses, conf, limbs, pairs = _check_inputs(observed, None, LIMB_JOINTS, SYMMETRIC_LIMB_PAIRS, 0.05)
     for order in (1, 2):
         problem = _Problem(poses, RefinementWeights(), conf, limbs, pairs, 0.05, order)

@@ -11,17 +11,6 @@ from eh_core.skeleton import mpjpe
 from eh_core.triangulation import TriangulationResult, triangulate
 
 
-def _look_at(centre, target=(0.0, 0.0, 1.0)) -> np.ndarray:
-    z = np.asarray(target, float) - centre
-    z /= np.linalg.norm(z)
-    x = np.cross(z, (0.0, 0.0, 1.0))
-    x /= np.linalg.norm(x)
-    T = np.eye(4)
-    T[:3, :3] = np.stack([x, np.cross(z, x), z])
-    T[:3, 3] = -T[:3, :3] @ centre
-    return T
-
-
 def _fisheye_ring(num_cameras: int, radius: float = 4.0) -> list[PosedCamera]:
     """GoPro-like 4K fisheye cameras (COLMAP OPENCV_FISHEYE) on a ring, looking at the centre."""
     cams = []
@@ -30,7 +19,7 @@ def _fisheye_ring(num_cameras: int, radius: float = 4.0) -> list[PosedCamera]:
         centre = np.array([radius * np.cos(a), radius * np.sin(a), 2.0 + 0.5 * np.sin(2 * a)])
         K = np.array([[1800.0 + 30 * k, 0, 1920], [0, 1800.0 + 30 * k, 1080], [0, 0, 1]])
         model = OpenCVFisheyeCamera(K, (0.05, -0.01, 0.002, -0.0005), 3840, 2160)
-        cams.append(PosedCamera(model, _look_at(centre)))
+        cams.append(PosedCamera.look_at(model, centre))
     return cams
 
 

@@ -55,6 +55,18 @@ class PosedCamera:
         T[:3, 3] = t
         return cls(model, T)
 
+    @classmethod
+    def look_at(cls, model: CameraModel, centre, target=(0.0, 0.0, 1.0)) -> PosedCamera:
+        """A camera at ``centre`` (3,) looking at ``target`` (3,), upright in a z-up world
+        (image x along ``forward x up``, image y down). Not for a view straight up or down."""
+        centre = np.asarray(centre, dtype=np.float64)
+        z = np.asarray(target, dtype=np.float64) - centre
+        z /= np.linalg.norm(z)
+        x = np.cross(z, (0.0, 0.0, 1.0))
+        x /= np.linalg.norm(x)
+        R = np.stack([x, np.cross(z, x), z])  # rows: camera axes in world coordinates
+        return cls.from_world_to_camera(model, R, -R @ centre)
+
     def __repr__(self) -> str:
         return f"PosedCamera({self.model!r}, center={self.center.round(4).tolist()})"
 
