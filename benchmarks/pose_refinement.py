@@ -26,6 +26,7 @@ import numpy as np  # noqa: E402
 from eh_core.pose_refinement import RefinementWeights, refine_track  # noqa: E402
 from eh_core.skeleton import (  # noqa: E402
     SYMMETRIC_LIMB_PAIRS,
+    corrupt_track,
     limb_length_cov,
     limb_lengths,
     mpjpe,

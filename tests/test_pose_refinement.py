@@ -15,9 +15,9 @@ from eh_core.pose_refinement import (
     refine_track,
 )
 from eh_core.skeleton import (
-    corrupt_track,
     LIMB_JOINTS,
     SYMMETRIC_LIMB_PAIRS,
+    corrupt_track,
     limb_length_cov,
     limb_lengths,
     mpjpe,
