@@ -62,7 +62,7 @@ def errors(clip, manifest, cameras, p2, n_cams: int, weights: RefinementWeights 
     tri = joint_errors_m(np.where(p3.valid[..., None], p3.joints, np.nan), p3.person, p3.frame, clip)
     if weights is None:
         return tri[np.isfinite(tri)], None
-    refined = refine_poses(p3, weights)
+    refined = refine_poses(p3, weights, fps=manifest.fps)
     ref = joint_errors_m(refined.joints, refined.person, refined.frame, clip)
     ref = np.where(refined.observed, ref, np.nan)
     return tri[np.isfinite(tri)], ref[np.isfinite(ref)]

@@ -7,8 +7,9 @@ Input: the track with 1.5 cm Gaussian noise per coordinate, 5 % of joint-frames 
 (outliers that slipped through RANSAC) and ~8 % of joint-frames missing in 3-20 frame gaps. For
 the default weights, the official-code-like velocity term, and each term ablated, prints MPJPE
 (all joints, inside gaps, at outliers), limb-length coefficient of variation, left/right
-asymmetry, iterations and wall time. These are the figures the ``RefinementWeights`` defaults
-were chosen from.
+asymmetry, iterations and wall time. The limb and symmetry defaults of ``RefinementWeights``
+were chosen from these figures. Temporal weights are given per 30 fps frame of the walk, as they
+were tuned, and converted to the refinement's 0.05 s time unit by (20 / 30)^2k (k the order).
 """
 
 from __future__ import annotations
@@ -40,6 +41,14 @@ def asymmetry_mm(poses) -> float:
     return float(np.nanmean(np.abs(lengths[:, pairs[:, 0]] - lengths[:, pairs[:, 1]])) * 1000)
 
 
+FPS = 30.0  # walking_skeleton's frame rate
+
+
+def per_walk_frame(temporal: float, order: int, **others) -> RefinementWeights:
+    """Weights with ``temporal`` given per 30 fps frame (the refinement's unit is 0.05 s)."""
+    return RefinementWeights(temporal=temporal * (20.0 / FPS) ** (2 * order), **others)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=600)
@@ -47,15 +56,16 @@ def main() -> None:
     args = parser.parse_args()
     truth = walking_skeleton(args.frames)
     settings = [
-        ("default (acceleration, w_t=10)", RefinementWeights(), 2),
-        ("velocity term, all weights 1", RefinementWeights(limb=1, symmetry=1, temporal=1), 1),
-        ("velocity term, w_t=1", RefinementWeights(temporal=1), 1),
-        ("acceleration, w_t=1", RefinementWeights(temporal=1), 2),
-        ("acceleration, w_t=100", RefinementWeights(temporal=100), 2),
-        ("no limb term", RefinementWeights(limb=0), 2),
-        ("no symmetry term", RefinementWeights(symmetry=0), 2),
+        ("acceleration, w_t=10 (walk-tuned)", per_walk_frame(10, 2), 2),
+        ("default (w_t=1 per 0.05 s)", RefinementWeights(), 2),
+        ("velocity term, all weights 1", per_walk_frame(1, 1, limb=1, symmetry=1), 1),
+        ("velocity term, w_t=1", per_walk_frame(1, 1), 1),
+        ("acceleration, w_t=1", per_walk_frame(1, 2), 2),
+        ("acceleration, w_t=100", per_walk_frame(100, 2), 2),
+        ("no limb term", per_walk_frame(10, 2, limb=0), 2),
+        ("no symmetry term", per_walk_frame(10, 2, symmetry=0), 2),
         ("no temporal term", RefinementWeights(temporal=0), 2),
-        ("limb 10, symmetry 1", RefinementWeights(limb=10, symmetry=1), 2),
+        ("limb 10, symmetry 1", per_walk_frame(10, 2, limb=10, symmetry=1), 2),
     ]
     print(f"{args.frames} frames x 17 joints, mean over {args.seeds} seeds; "
           f"OPENBLAS_NUM_THREADS={os.environ['OPENBLAS_NUM_THREADS']}")
@@ -70,7 +80,7 @@ def main() -> None:
         cols = [[] for _ in range(7)]
         for observed, outlier, gap in inputs:
             start = time.perf_counter()
-            result = refine_track(observed, weights, temporal_order=order)
+            result = refine_track(observed, weights, fps=FPS, temporal_order=order)
             elapsed = time.perf_counter() - start
             p = result.poses
             for col, value in zip(cols, (mpjpe(p, truth) * 1000, mpjpe(p[gap], truth[gap]) * 1000,

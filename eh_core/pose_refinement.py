@@ -6,7 +6,7 @@ limb, ::
     E = w_i mean_{observed t, j, xyz} rho(X - X_obs)             (regularisation / data)
       + w_l mean_{t, limb} (|X_a(t) - X_b(t)| - l_limb)^2         (constant limb length)
       + w_s mean_{left/right pairs} (l_left - l_right)^2            (symmetry)
-      + w_t mean_{t, j, xyz} (D^k X(t))^2                           (temporal smoothness)
+      + w_t mean_{t, j, xyz} (dt_ref^k D^k X(t) / dt^k)^2         (temporal smoothness)
 
 as one sparse nonlinear least-squares problem per track, not a loop over frames: an analytic
 sparse Jacobian, Levenberg-Marquardt on the robustly reweighted (IRLS) Gauss-Newton normal
@@ -16,11 +16,29 @@ scale ``robust_scale_m`` on the data term only, so joints that RANSAC let throug
 body pull linearly, not quadratically, and the other terms can overrule them. Missing joints
 (NaN) have no data term: the temporal and limb terms fill the gap (the start is a linear
 interpolation, then a 5-frame running median). Every term is a mean over its residuals, so the weights do not depend on the clip length.
-``D^k`` is the k-th finite difference over frames: k = 2 (acceleration, the default) or k = 1
-(velocity, the official code's choice). Over a gap, k = 1 fills in straight lines at constant
-speed between the last and next observation, k = 2 a smooth curve that keeps the motion's
-velocity; on the synthetic walk k = 2 lowers MPJPE from 20 to 13 mm and the error inside gaps
-from 44 to 31 mm (``benchmarks/pose_refinement.py``).
+``D^k X / dt^k`` is the k-th time derivative by finite differences, in metres per second^k:
+k = 2 (acceleration, the default) or k = 1 (velocity, the official code's choice). Over a gap,
+k = 1 fills in straight lines at constant speed between the last and next observation, k = 2 a
+smooth curve that keeps the motion's velocity; on the synthetic walk k = 2 lowers MPJPE from 20
+to 13 mm and the error inside gaps from 44 to 31 mm (``benchmarks/pose_refinement.py``).
+
+Units of the temporal term: ``w_t mean |dt_ref^k D^k X / dt^k|^2`` with the reference interval
+``dt_ref = TEMPORAL_REFERENCE_INTERVAL_S = 0.05 s`` (EgoHumans' 20 fps): a derivative per second,
+times a fixed time unit, so ``w_t`` stays dimensionless like the other weights and equals the
+former per-frame weight at 20 fps (in SI the weight is ``w_t dt_ref^2k`` s^2k). Both the data and
+the temporal term are means over frames, so the same motion sampled at any frame rate has about
+the same optimum (``tests/test_pose_refinement.py``); a per-frame difference would instead smooth
+(fps / 20)^2k times less at a higher rate.
+
+Why a velocity term with a large weight goes badly wrong on fast motion (``temporal_order=1``,
+``temporal=10``: tagging_s01 13.1 cm against 4.2 cm unrefined, docs/poses-3d.md): not the
+solver (it converges, to a lower cost than the ground truth's, and 300 iterations give the same
+result), but the model. A velocity term penalises the motion itself, not only its jitter: at the
+truth of a 2-5 m/s runner it is ~30 times the data term, so the optimum slows every joint down;
+and beyond ``robust_scale_m`` the soft-L1 data term pulls back only linearly, so the residuals
+that the smoothing itself creates are treated like outliers and the lag grows further (13 cm with
+soft-L1, 7 cm with a quadratic data term). An acceleration term is zero on constant-velocity
+motion and does not have this failure.
 
 Limb lengths are free variables, one per limb and track, started at the median over the clip:
 the limb term then asks only that each length stay constant, while data and symmetry decide its
@@ -57,11 +75,14 @@ class RefinementWeights:
     limb: constant limb length over time. Tuned (module doc): at 100 limb lengths vary by
         ~0.1 % over the clip (10 by ~1 %) while MPJPE is unchanged.
     symmetry: equal left and right limb lengths. Tuned: at 10 left and right differ by ~0.2 mm.
-    temporal: smoothness per frame at the clip's frame rate, of order ``temporal_order``.
-        Default 1 for k = 2, chosen on the sample clips (20 fps, running and lunging; grid in
-        docs/poses-3d.md, `benchmarks/refinement_weights.py`): tagging_s01 MPJPE 4.20 -> 2.89 cm
-        at 1, 4.79 cm at 10 (over-smooths fast limbs); fencing_s02 3.92 -> 2.28 cm at 1, 2.60 at
-        10. A 30 fps walking skeleton prefers 10. The official k = 1 uses 1.
+    temporal: smoothness of order ``temporal_order``, on the k-th time derivative in units of
+        ``TEMPORAL_REFERENCE_INTERVAL_S`` (0.05 s), so independent of the clip's frame rate and
+        equal to a per-frame weight at 20 fps (module doc). Default 1 for k = 2, chosen on the
+        sample clips (20 fps, running and lunging; grid in docs/poses-3d.md,
+        `benchmarks/refinement_weights.py`): tagging_s01 MPJPE 4.20 -> 2.89 cm at 1, 4.79 cm
+        at 10 (over-smooths fast limbs); fencing_s02 3.92 -> 2.29 cm at 1, 2.60 at 10. The
+        slower 30 fps walking skeleton prefers 10 per 30 fps frame, i.e. 10 (20/30)^4 = 1.98
+        here. The official k = 1 uses 1 per frame (at 20 fps: 1).
     regularisation: data term tying the result to the triangulated joints. Official value 1.
     """
 
@@ -77,6 +98,9 @@ class RefinementWeights:
                 raise ValueError(f"RefinementWeights.{field.name} must be finite and >= 0, got {value}")
 
 
+# The time unit of the temporal term's derivatives: one frame of EgoHumans' 20 fps streams, so the
+# weights tuned per frame on the 20 fps sample clips keep their values (module doc).
+TEMPORAL_REFERENCE_INTERVAL_S = 0.05
 # Soft-L1 scale of the data term: RANSAC-triangulated joints are typically within 1-3 cm of the
 # truth (docs/poses-3d.md); beyond ~5 cm a joint is more likely a mistake than noise.
 DEFAULT_ROBUST_SCALE_M = 0.05
@@ -106,6 +130,7 @@ def refine_track(
     weights: RefinementWeights = RefinementWeights(),
     confidence: np.ndarray | None = None,
     *,
+    fps: float,
     limbs: np.ndarray = LIMB_JOINTS,
     symmetric_pairs: np.ndarray = SYMMETRIC_LIMB_PAIRS,
     robust_scale_m: float = DEFAULT_ROBUST_SCALE_M,
@@ -116,6 +141,7 @@ def refine_track(
 
     confidence: (T, J) weight of each observed joint in the data term (e.g. from the number of
         inlier views), default 1; 0 drops the observation.
+    fps: the track's frame rate (Hz): frames are 1 / fps seconds apart (temporal term, module doc).
     limbs: (L, 2) joint indices; symmetric_pairs: (S, 2) indices into ``limbs`` (left, right).
     robust_scale_m: soft-L1 scale of the data term, metres.
     temporal_order: 2 (acceleration, default) or 1 (velocity, as the official code).
@@ -124,19 +150,51 @@ def refine_track(
     poses, confidence, limbs, symmetric_pairs = _check_inputs(
         poses, confidence, limbs, symmetric_pairs, robust_scale_m
     )
-    if temporal_order not in (1, 2):
-        raise ValueError(f"refine_track: temporal_order must be 1 or 2, got {temporal_order}")
+    _check_settings("refine_track", temporal_order, fps)
     if not (np.isfinite(poses).all(2) & (confidence > 0)).any():
         return RefinementResult(
             np.full(poses.shape, np.nan), np.full(len(limbs), np.nan), {}, True, "no observations", 0
         )
-    problem = _Problem(poses, weights, confidence, limbs, symmetric_pairs, robust_scale_m, temporal_order)
+    problem = _Problem(poses, weights, confidence, limbs, symmetric_pairs, robust_scale_m, temporal_order, fps)
     # One BLAS thread: on 50-100 wide bands threads cost more than they gain, and on shared
     # cores they oversubscribe (measured: one factorisation 1.2 s threaded vs 0.045 s single).
     with threadpool_limits(limits=1, user_api="blas"):
         x, success, message, iterations = _minimise(problem, max_iterations)
     refined, lengths = problem.unpack(x)
     return RefinementResult(refined, lengths, problem.terms(x), success, message, iterations)
+
+
+def objective_terms(
+    poses: np.ndarray,
+    candidate: np.ndarray,
+    weights: RefinementWeights = RefinementWeights(),
+    confidence: np.ndarray | None = None,
+    *,
+    fps: float,
+    limbs: np.ndarray = LIMB_JOINTS,
+    symmetric_pairs: np.ndarray = SYMMETRIC_LIMB_PAIRS,
+    robust_scale_m: float = DEFAULT_ROBUST_SCALE_M,
+    temporal_order: int = 2,
+) -> dict:
+    """The weighted terms of E (keys as ``RefinementResult.terms``, plus ``total``) that
+    ``refine_track(poses, ...)`` would assign to the (T, J, 3) ``candidate`` poses, with each limb's
+    length the candidate's median: to compare a result with another track (e.g. the ground truth)
+    under the same objective. ``candidate`` must be finite on every joint ``poses`` observes."""
+    poses, confidence, limbs, symmetric_pairs = _check_inputs(
+        poses, confidence, limbs, symmetric_pairs, robust_scale_m
+    )
+    _check_settings("objective_terms", temporal_order, fps)
+    candidate = np.asarray(candidate, dtype=float)
+    if candidate.shape != poses.shape:
+        raise ValueError(f"objective_terms: candidate must have the poses' shape {poses.shape}, got {candidate.shape}")
+    problem = _Problem(poses, weights, confidence, limbs, symmetric_pairs, robust_scale_m, temporal_order, fps)
+    X = candidate[:, problem.active]
+    if not np.isfinite(X).all():
+        raise ValueError("objective_terms: candidate has NaN on joints the poses observe")
+    ends = limbs[problem.limb_ids]
+    lengths = np.median(np.linalg.norm(candidate[:, ends[:, 0]] - candidate[:, ends[:, 1]], axis=2), axis=0)
+    terms = problem.terms(np.concatenate([X.reshape(-1), lengths]))
+    return {**terms, "total": float(sum(terms.values()))}
 
 
 def _minimise(problem: _Problem, max_iterations: int) -> tuple[np.ndarray, bool, str, int]:
@@ -208,9 +266,9 @@ class _Problem:
 
     Variables: X of the joints observed at least once in the track, (T, Ja, 3) flattened, then
     one length per limb between two such joints (La,). Residual rows, in order: data (3 per
-    observed joint-frame), limb (T * La), symmetry (S), temporal (3 (T - 1) Ja)."""
+    observed joint-frame), limb (T * La), symmetry (S), temporal (3 (T - k) Ja)."""
 
-    def __init__(self, poses, weights, confidence, limbs, pairs, robust_scale, temporal_order):
+    def __init__(self, poses, weights, confidence, limbs, pairs, robust_scale, temporal_order, fps):
         T, J = poses.shape[:2]
         observed = np.isfinite(poses).all(2) & (np.nan_to_num(confidence) > 0)
         self.shape = (T, J)
@@ -234,7 +292,9 @@ class _Problem:
         self.limb_scale = np.sqrt(weights.limb / max(T * La, 1))
         self.symmetry_scale = np.sqrt(weights.symmetry / max(S, 1))
         self.order = int(temporal_order)
-        self.temporal_scale = np.sqrt(weights.temporal / max((T - self.order) * Ja * 3, 1))
+        # D^k X / dt^k = fps^k D^k X, in time units of the reference interval: (fps dt_ref)^k D^k X.
+        rate = (float(fps) * TEMPORAL_REFERENCE_INTERVAL_S) ** self.order
+        self.temporal_scale = rate * np.sqrt(weights.temporal / max((T - self.order) * Ja * 3, 1))
         self.robust_c2 = np.maximum(np.repeat(self.obs_scale, 3) * robust_scale, 1e-150) ** 2
         self.num_joint_vars = T * Ja * 3
         self.bandwidth = 3 * Ja * self.order  # normal matrix couples frames t .. t + order
@@ -374,6 +434,13 @@ def _check_inputs(poses, confidence, limbs, pairs, robust_scale):
     if pairs.size and (pairs.min() < 0 or pairs.max() >= len(limbs)):
         raise ValueError(f"refine_track: symmetric_pairs index limbs outside 0..{len(limbs) - 1}")
     return poses, confidence, limbs, pairs
+
+
+def _check_settings(caller: str, temporal_order: int, fps: float) -> None:
+    if temporal_order not in (1, 2):
+        raise ValueError(f"{caller}: temporal_order must be 1 or 2, got {temporal_order}")
+    if not (np.isfinite(fps) and fps > 0):
+        raise ValueError(f"{caller}: fps must be a positive frame rate, got {fps}")
 
 
 def _interpolate_gaps(poses: np.ndarray, observed: np.ndarray) -> np.ndarray:

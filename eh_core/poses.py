@@ -13,6 +13,7 @@ call per frame).
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import cv2
 import numpy as np
@@ -246,8 +247,10 @@ def inlier_ratio(poses3d: Poses3D) -> float:
 
 
 def refine_poses(poses3d: Poses3D, weights: RefinementWeights = RefinementWeights(),
-                 temporal_order: int = 2) -> Poses3DRefined:
-    """Eq. 1 per person over the whole clip; the data term uses the valid joints of poses_3d."""
+                 temporal_order: int = 2, *, fps: float) -> Poses3DRefined:
+    """Eq. 1 per person over the whole clip; the data term uses the valid joints of poses_3d.
+    fps: the clip's frame rate (``ClipManifest.fps``), for the temporal term's time derivatives.
+    A track's rows (every manifest frame, ascending) are taken to be 1 / fps apart."""
     out_joints = np.full_like(poses3d.joints, np.nan)
     lengths, reports = {}, {}
     for person in np.unique(poses3d.person):
@@ -257,7 +260,8 @@ def refine_poses(poses3d: Poses3D, weights: RefinementWeights = RefinementWeight
         # One BLAS thread: the solver's banded Cholesky of a few thousand unknowns runs ~30x slower
         # with OpenBLAS threads on a loaded 2-core machine (measured: 0.2 s vs 4-12 s per track).
         with threadpool_limits(limits=1, user_api="blas"):
-            result = refine_track(track, weights, poses3d.valid[rows].astype(float), temporal_order=temporal_order)
+            result = refine_track(track, weights, poses3d.valid[rows].astype(float), fps=fps,
+                                  temporal_order=temporal_order)
         out_joints[rows] = result.poses
         lengths[str(int(person))] = result.limb_lengths.tolist()
         reports[str(int(person))] = {"success": bool(result.success), "message": result.message,
@@ -269,12 +273,39 @@ def refine_poses(poses3d: Poses3D, weights: RefinementWeights = RefinementWeight
 
 
 def limb_cov_per_person(joints: np.ndarray, person: np.ndarray, frame: np.ndarray) -> dict[int, np.ndarray]:
-    """{person: (L,) coefficient of variation of each limb length over the clip}."""
+    """{person: (L,) coefficient of variation of each limb length over the clip} (NaN for a limb
+    never measured)."""
     out = {}
-    for p in np.unique(person):
-        rows = np.flatnonzero(person == p)
-        out[int(p)] = limb_length_cov(joints[rows[np.argsort(frame[rows])]], LIMB_JOINTS)
+    with warnings.catch_warnings():  # a limb without a finite length is NaN by design, not a warning
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for p in np.unique(person):
+            rows = np.flatnonzero(person == p)
+            out[int(p)] = limb_length_cov(joints[rows[np.argsort(frame[rows])]], LIMB_JOINTS)
     return out
+
+
+def _nan_stat(values: np.ndarray, stat) -> float:
+    values = values[np.isfinite(values)]
+    return float(stat(values)) if values.size else float("nan")
+
+
+def refinement_statistics(poses3d: Poses3D, refined: Poses3DRefined) -> dict[str, float]:
+    """Figures of a refinement against its input (NaN where there is nothing to measure).
+
+    limb_cov_max, limb_cov_median: largest / median coefficient of variation of a limb's length
+        over the clip, over every (person, limb) of the refined poses;
+    limb_cov_median_before: the same median over the valid joints of poses_3d;
+    change_m_mean: mean displacement (metres) of the joints poses_3d had valid."""
+    before = limb_cov_per_person(np.where(poses3d.valid[..., None], poses3d.joints, np.nan),
+                                 poses3d.person, poses3d.frame)
+    after = limb_cov_per_person(refined.joints, refined.person, refined.frame)
+    cov_after = np.concatenate(list(after.values())) if after else np.zeros(0)
+    cov_before = np.concatenate(list(before.values())) if before else np.zeros(0)
+    change = np.linalg.norm(refined.joints - poses3d.joints, axis=2)[poses3d.valid]
+    return {
+        "limb_cov_max": _nan_stat(cov_after, np.max), "limb_cov_median": _nan_stat(cov_after, np.median),
+        "limb_cov_median_before": _nan_stat(cov_before, np.median), "change_m_mean": _nan_stat(change, np.mean),
+    }
 
 
 # ------------------------------------------------------------------------------ thumbnail

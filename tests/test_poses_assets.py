@@ -25,7 +25,7 @@ from eh_core.camera_poses import camera_poses_from_ground_truth
 from eh_core.capture import discover_captures
 from eh_core.capture.layout import read_manifest
 from eh_core.evaluation.poses import evaluate_poses_3d, evaluate_poses_3d_refined
-from eh_core.poses import Poses2D, Poses3D, Poses3DRefined, triangulate_poses
+from eh_core.poses import Poses2D, Poses3D, Poses3DRefined, refinement_statistics, triangulate_poses
 
 DATA = Path(__file__).resolve().parents[1] / "data_samples"
 
@@ -66,6 +66,11 @@ def test_both_sample_clips_materialize_and_refinement_lowers_mpjpe(materialized)
         # measured 4.3 -> 3.1 cm (tagging) and 3.9 -> 2.4 cm (fencing); the bounds leave room for
         # other seeds of RANSAC without letting a broken stage through
         assert 0.005 < before < 0.08 and after < before, (key, before, after)
+        meta_refined = result.asset_materializations_for_node("poses_3d_refined")[0].metadata
+        for name, value in refinement_statistics(p3, pr).items():  # the asset reports eh_core's figures
+            assert meta_refined[name].value == pytest.approx(value), name
+        # the asset maps into gt's world by a similarity fitted to gt camera poses: identity to ~1e-9 m
+        assert meta_refined["gt_mpjpe_refined_m"].value == pytest.approx(after, abs=1e-6)
         meta3 = result.asset_materializations_for_node("poses_3d")[0].metadata
         assert meta3["gt_mpjpe_m"].value == pytest.approx(before)
         meta2 = result.asset_materializations_for_node("poses_2d")[0].metadata

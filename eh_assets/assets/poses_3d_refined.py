@@ -6,7 +6,6 @@ whole clip (paper sec. 3, 3D human pose)."""
 from pathlib import Path
 
 import dagster as dg
-import numpy as np
 from pydantic import Field
 
 from eh_assets.assets._clip_asset import clip_asset
@@ -15,7 +14,7 @@ from eh_core.capture import ClipManifest
 from eh_core.evaluation.camera_poses import world_to_ground_truth
 from eh_core.evaluation.poses import evaluate_poses_3d_refined
 from eh_core.pose_refinement import RefinementWeights
-from eh_core.poses import Poses3D, limb_cov_per_person, refine_poses
+from eh_core.poses import Poses3D, refine_poses, refinement_statistics
 
 CHECK_LIMB_COV = "limb_length_cov"
 CHECK_CHANGE = "change_vs_poses_3d"
@@ -25,7 +24,10 @@ _W = RefinementWeights()
 class Poses3DRefinedConfig(dg.Config):
     limb: float = Field(_W.limb, description="Constant limb length weight (eh_core.pose_refinement: tuned 100).")
     symmetry: float = Field(_W.symmetry, description="Left/right symmetry weight (tuned 10).")
-    temporal: float = Field(_W.temporal, description="Temporal smoothness weight (tuned 10 for acceleration; the official code uses 1 on velocity).")
+    temporal: float = Field(_W.temporal, description=(
+        "Temporal smoothness weight on the time derivative of order temporal_order, in time units of "
+        "0.05 s so independent of the frame rate (eh_core.pose_refinement): tuned 1 for acceleration on "
+        "the 20 fps sample clips; the official code uses 1 on velocity per 20 fps frame."))
     temporal_order: int = Field(2, description="2: penalise acceleration (default, tuned); 1: velocity, as the official code.")
     regularisation: float = Field(_W.regularisation, description="Data term weight (official 1).")
     max_limb_cov: float = Field(0.05, description="Check (WARN): largest per-limb coefficient of variation over the clip.")
@@ -33,7 +35,7 @@ class Poses3DRefinedConfig(dg.Config):
 
 
 @clip_asset(
-    code_version="1", kinds={"scipy"},
+    code_version="2", kinds={"scipy"},
     check_specs=[
         dg.AssetCheckSpec(CHECK_LIMB_COV, asset="poses_3d_refined", description="Per-limb length CoV over the clip."),
         dg.AssetCheckSpec(CHECK_CHANGE, asset="poses_3d_refined", description="Mean joint change against poses_3d."),
@@ -44,19 +46,12 @@ def poses_3d_refined(context: dg.AssetExecutionContext, config: Poses3DRefinedCo
     """One sparse least-squares problem per person track (eq. 1)."""
     weights = RefinementWeights(limb=config.limb, symmetry=config.symmetry, temporal=config.temporal,
                                 regularisation=config.regularisation)
-    refined = refine_poses(poses_3d, weights, temporal_order=config.temporal_order)
-    before = limb_cov_per_person(np.where(poses_3d.valid[..., None], poses_3d.joints, np.nan), poses_3d.person, poses_3d.frame)
-    after = limb_cov_per_person(refined.joints, refined.person, refined.frame)
-    cov_after = np.concatenate(list(after.values())) if after else np.zeros(0)
-    cov_before = np.concatenate(list(before.values())) if before else np.zeros(0)
-    max_cov = float(np.nanmax(cov_after)) if np.isfinite(cov_after).any() else float("nan")
-    change = np.linalg.norm(refined.joints - poses_3d.joints, axis=2)[poses_3d.valid]
-    mean_change = float(change.mean()) if change.size else float("nan")
+    refined = refine_poses(poses_3d, weights, temporal_order=config.temporal_order, fps=clip_manifest.fps)
+    stats = refinement_statistics(poses_3d, refined)
+    max_cov, mean_change = stats["limb_cov_max"], stats["change_m_mean"]
     metadata: dict[str, object] = {
-        "rows": refined.num_rows, "persons": len(refined.reports),
-        "limb_cov_max": max_cov, "limb_cov_median": float(np.nanmedian(cov_after)) if np.isfinite(cov_after).any() else float("nan"),
-        "limb_cov_median_before": float(np.nanmedian(cov_before)) if np.isfinite(cov_before).any() else float("nan"),
-        "change_m_mean": mean_change, "converged": all(r["success"] for r in refined.reports.values()),
+        "rows": refined.num_rows, "persons": len(refined.reports), **stats,
+        "converged": all(r["success"] for r in refined.reports.values()),
     }
     if clip_manifest.has_gt:
         gt_dir = Path(clip_manifest.root)  # camera_poses: only to compare with gt in gt's world
