@@ -11,7 +11,7 @@ import eh_assets.assets
 from eh_assets.assets._clip_asset import PRODUCT_IO_MANAGER_KEY
 from eh_assets.automation import automation_sensor, with_upstream_automation
 from eh_assets.io_manager import ProductIOManager
-from eh_assets.resources import data_root_resource, storage_resource
+from eh_assets.resources import body_model_resource, data_root_resource, storage_resource
 from eh_assets.schedules import reannotate_schedule
 from eh_assets.sensors import annotate_clip_job, clip_folder_sensor
 
@@ -27,6 +27,7 @@ def build_resources(
     return {
         "data_root": data_root_resource(data_root),
         PRODUCT_IO_MANAGER_KEY: ProductIOManager(storage=storage_resource(storage_root)),
+        "body_model": body_model_resource(),
     }
 
 

@@ -1,6 +1,7 @@
-"""Resources: where the captures are read from and where the products are written.
+"""Resources: where the captures are read from, where the products are written, and the body
+model mesh fitting uses.
 
-Both take a path that may be relative (resolved against the project root, see
+The two paths take a path that may be relative (resolved against the project root, see
 :mod:`eh_assets.paths`) and both can be overridden from the environment without touching code:
 ``EH_DATA_ROOT`` and ``EH_STORAGE_ROOT``. When the variable is set, the resource is configured
 with ``dg.EnvVar`` so the UI shows where the value came from; otherwise the default applies.
@@ -20,6 +21,9 @@ DATA_ROOT_ENV = "EH_DATA_ROOT"
 STORAGE_ROOT_ENV = "EH_STORAGE_ROOT"
 DEFAULT_DATA_ROOT = "data_samples"
 DEFAULT_STORAGE_ROOT = ".dagster/storage"
+ANNY_CACHE_ENV = "ANNY_CACHE_DIR"
+DEFAULT_ANNY_CACHE_DIR = "~/.cache/anny"  # the anny wheel's own default
+BODY_MODELS = ("anny", "smpl")
 
 
 class DataRootResource(dg.ConfigurableResource):
@@ -74,3 +78,50 @@ def data_root_resource(path: str | os.PathLike[str] | None = None) -> DataRootRe
 def storage_resource(root: str | os.PathLike[str] | None = None) -> StorageResource:
     """The storage root: ``root`` if given, else ``$EH_STORAGE_ROOT``, else ``.dagster/storage``."""
     return StorageResource(root=str(root) if root is not None else _env_or(STORAGE_ROOT_ENV, DEFAULT_STORAGE_ROOT))
+
+
+class BodyModelResource(dg.ConfigurableResource):
+    """The body model the ``meshes`` asset fits (and ``eh export mesh`` rebuilds vertices with).
+
+    Anny's first construction on a machine builds a cache of about a minute or more under
+    ``anny_cache_dir``; keep that folder between runs (CI: between the steps of one run) so later
+    constructions take seconds. SMPL's files are licensed: point ``smpl_model_path`` at your own.
+    """
+
+    model: str = "anny"
+    anny_cache_dir: str = DEFAULT_ANNY_CACHE_DIR
+    smpl_model_path: str = ""
+    smpl_gender: str = "neutral"
+    device: str = "auto"
+
+    def torch_device(self) -> str:
+        """``device`` resolved: "auto" is CUDA when torch sees a GPU, else CPU."""
+        import torch
+
+        value = _value(self.device)
+        return ("cuda" if torch.cuda.is_available() else "cpu") if value == "auto" else value
+
+    def build(self, model: str | None = None):
+        """A BodyModel (``eh_core.body``): ``model`` (default: this resource's), on ``torch_device()``.
+        Raises ValueError for an unknown model name, FileNotFoundError for a missing SMPL file."""
+        name = _value(model or self.model)
+        if name not in BODY_MODELS:
+            raise ValueError(f"unknown body model {name!r}; choose one of {', '.join(BODY_MODELS)}")
+        if name == "anny":
+            from eh_core.body.anny_model import AnnyBody
+
+            return AnnyBody(device=self.torch_device(), cache_dir=str(resolve_path(_value(self.anny_cache_dir))))
+        from eh_core.body.smpl_model import SMPLBody
+
+        path = _value(self.smpl_model_path)
+        if not path:
+            raise FileNotFoundError("body model 'smpl' needs smpl_model_path (your own SMPL .pkl or its folder)")
+        return SMPLBody(resolve_path(path), gender=_value(self.smpl_gender), device=self.torch_device())
+
+
+def body_model_resource(model: str = "anny", anny_cache_dir: str | os.PathLike[str] | None = None,
+                        smpl_model_path: str = "") -> BodyModelResource:
+    """The body model resource: Anny by default, its cache at ``anny_cache_dir`` if given, else
+    ``$ANNY_CACHE_DIR``, else ``~/.cache/anny``."""
+    cache = str(anny_cache_dir) if anny_cache_dir is not None else _env_or(ANNY_CACHE_ENV, DEFAULT_ANNY_CACHE_DIR)
+    return BodyModelResource(model=model, anny_cache_dir=cache, smpl_model_path=smpl_model_path)

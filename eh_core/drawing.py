@@ -119,3 +119,40 @@ def boxes_thumbnail(manifest, poses, cylinders, boxes, view: str | None = None,
     rows = np.flatnonzero((boxes.view == view) & (boxes.frame == frame) & boxes.visible)
     bx = [(boxes.person[i], boxes.boxes[i], bool(boxes.matched[i])) for i in rows]
     return annotated_view(image, camera, cyl, bx, max_width), view, frame
+
+
+def draw_meshes(image: np.ndarray, camera: PosedCamera, meshes, alpha: float = 0.7) -> None:
+    """Draw triangle meshes filled and shaded into ``image`` (in place), blended at ``alpha``.
+
+    ``meshes``: rows (person, vertices (V, 3) world, faces (F, 3)), each in its person's colour.
+    Triangles of all meshes are drawn far to near (painter's algorithm, by mean camera depth:
+    OpenCV has no z-buffer, and at thumbnail size the ordering errors of intersecting triangles
+    are invisible), shaded by |cos| of the face normal to the viewing ray so the body's form
+    reads. Triangles with a vertex behind the camera or outside the lens are left out.
+    """
+    polys, depth, colours = [], [], []
+    for person, vertices, faces in meshes:
+        vertices, faces = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
+        cam = camera.world_to_camera(vertices)
+        pix = camera.world_to_pixel(vertices)
+        tri_cam, tri_pix = cam[faces], pix[faces]  # (F, 3, 3), (F, 3, 2)
+        ok = np.isfinite(tri_pix).all((1, 2)) & (tri_cam[..., 2] > 0).all(1)
+        normal = np.cross(tri_cam[ok, 1] - tri_cam[ok, 0], tri_cam[ok, 2] - tri_cam[ok, 0])
+        centre = tri_cam[ok].mean(1)
+        cos = np.abs((normal * centre).sum(1)) / np.maximum(np.linalg.norm(normal, axis=1) * np.linalg.norm(centre, axis=1), 1e-12)
+        shade = 0.35 + 0.65 * cos
+        polys.append(tri_pix[ok])
+        depth.append(centre[:, 2])
+        colours.append(shade[:, None] * np.asarray(person_colour(person), np.float64)[None])
+    if not polys:
+        return
+    polys, depth, colours = np.concatenate(polys), np.concatenate(depth), np.concatenate(colours)
+    # Fixed-point vertices (4 fractional bits) keep sub-pixel triangles from vanishing.
+    fixed = np.round(polys * 16).astype(np.int32)
+    overlay = image.copy()
+    for i in np.argsort(-depth):  # cv2 fills one polygon per colour; each triangle has its own
+        cv2.fillConvexPoly(overlay, fixed[i], tuple(float(c) for c in colours[i]), cv2.LINE_8, 4)
+    mask = np.zeros(image.shape[:2], np.uint8)
+    cv2.fillPoly(mask, list(fixed), 255, cv2.LINE_8, 4)  # where any triangle lies: one call
+    drawn = mask > 0
+    image[drawn] = (alpha * overlay[drawn] + (1 - alpha) * image[drawn]).round().astype(image.dtype)

@@ -15,19 +15,24 @@ from typing import Any
 from eh_core.evaluation import poses
 from eh_core.evaluation.boxes import evaluate_boxes
 from eh_core.evaluation.camera_poses import evaluate_camera_poses, world_to_ground_truth
+from eh_core.evaluation.meshes import evaluate_meshes
+
+# Evaluators of products in camera_poses' world: they take the world -> gt similarity too.
+WORLD_EVALUATORS = {**poses.EVALUATORS, "meshes": evaluate_meshes}
 
 
 def evaluators() -> dict[str, Callable[[Any, Path], dict[str, float]]]:
     """Asset key -> evaluator of that asset's product, in pipeline order."""
-    return {"camera_poses": evaluate_camera_poses, "boxes_2d": evaluate_boxes, **poses.EVALUATORS}
+    return {"camera_poses": evaluate_camera_poses, "boxes_2d": evaluate_boxes, **WORLD_EVALUATORS}
 
 
 def product_classes() -> dict[str, type]:
     """Asset key -> the Product class its file holds (for the default reader)."""
     from eh_core.boxes import Boxes2D
     from eh_core.camera_poses import CameraPoses
+    from eh_core.meshes import Meshes
 
-    return {"camera_poses": CameraPoses, "boxes_2d": Boxes2D, **poses.product_classes()}
+    return {"camera_poses": CameraPoses, "boxes_2d": Boxes2D, **poses.product_classes(), "meshes": Meshes}
 
 
 def evaluate_products(capture_dir: Path, products: Mapping[str, Any]) -> dict[str, float]:
@@ -45,7 +50,7 @@ def evaluate_products(capture_dir: Path, products: Mapping[str, Any]) -> dict[st
     for key, evaluate in evaluators().items():
         if key not in products:
             continue
-        if key in poses.EVALUATORS:
+        if key in WORLD_EVALUATORS:
             result.update(evaluate(products[key], Path(capture_dir), world_to_gt))
         else:
             result.update(evaluate(products[key], Path(capture_dir)))

@@ -1,0 +1,118 @@
+"""``eh export ...``: products written out in formats other tools read.
+
+``eh export mesh CLIP --person ID --frame F OUT.glb|.ply``: one fitted body of the ``meshes``
+product as a triangle mesh (trimesh; the suffix picks the format), its vertices rebuilt with the
+body model the product names."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+MESH_FORMATS = {".glb": "glb", ".ply": "ply"}
+
+export_app = typer.Typer(name="export", help="Write products in formats other tools read.", no_args_is_help=True)
+
+
+class ExportError(Exception):
+    """Bad input to an export: the message names the file or the problem."""
+
+
+def resolve_clip(clip: str) -> str:
+    """The partition key of ``clip``: a capture folder (its manifest's clip), else ``clip`` itself
+    (a partition key). CaptureFormatError for a folder that is not a capture."""
+    from eh_core.capture import read_manifest
+
+    return read_manifest(Path(clip)).clip if Path(clip).is_dir() else clip
+
+
+def export_mesh_file(meshes_path: Path, person: int, frame: int, out: Path, body_model=None) -> int:
+    """Write ``person``'s fitted body at ``frame`` from the meshes product file ``meshes_path`` to
+    ``out`` (.glb or .ply), atomically. ``body_model``: a BodyModelResource (default: Anny from
+    the environment); the product's own model name is built. Returns the vertex count.
+    Raises ExportError (nothing written) for a bad suffix, a missing product, an unknown person
+    or a frame without a valid fit."""
+    import numpy as np
+    import trimesh
+
+    from eh_assets.io_manager import read_product
+    from eh_assets.resources import body_model_resource
+    from eh_core.drawing import person_colour
+    from eh_core.meshes import Meshes, mesh_vertices
+
+    file_type = MESH_FORMATS.get(out.suffix.lower())
+    if file_type is None:
+        raise ExportError(f"{out}: unknown mesh format {out.suffix or '(no suffix)'!r}; use {' or '.join(MESH_FORMATS)}")
+    try:
+        meshes = read_product(meshes_path, Meshes)
+    except (FileNotFoundError, ValueError) as exc:  # ProductSchemaError is a ValueError
+        raise ExportError(str(exc)) from None
+    try:
+        rows = meshes.rows(person, [frame])
+    except KeyError as exc:
+        raise ExportError(f"{meshes_path}: {exc.args[0]}") from None
+    if not meshes.valid[rows[0]]:
+        raise ExportError(f"{meshes_path}: person {person} has no valid fit at frame {frame} "
+                          f"(too few observed joints there; its valid frames: {_valid_frames(meshes, person)})")
+    try:
+        body = (body_model or body_model_resource()).build(model=meshes.model)
+    except (ValueError, FileNotFoundError) as exc:
+        raise ExportError(f"{meshes_path}: cannot build the {meshes.model!r} body model: {exc}") from None
+    vertices = mesh_vertices(meshes, body, person, [frame])[0]
+    b, g, r = person_colour(person)
+    mesh = trimesh.Trimesh(vertices=vertices, faces=body.faces, process=False,
+                           vertex_colors=np.tile([r, g, b, 255], (len(vertices), 1)).astype(np.uint8))
+    data = mesh.export(file_type=file_type)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data if isinstance(data, bytes) else data.encode())
+        os.chmod(tmp, 0o644)  # mkstemp makes private files; an export is an ordinary file
+        os.replace(tmp, out)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return len(vertices)
+
+
+def _valid_frames(meshes, person: int) -> str:
+    rows = meshes.rows(person)
+    frames = meshes.frame[rows][meshes.valid[rows]]
+    return f"{int(frames.min())}..{int(frames.max())} ({len(frames)} frames)" if len(frames) else "none"
+
+
+@export_app.command("mesh")
+def mesh(
+    clip: Annotated[str, typer.Argument(help="Partition key, or the clip's capture folder.")],
+    out: Annotated[Path, typer.Argument(help="Output file: .glb or .ply (the suffix picks the format).")],
+    person: Annotated[int, typer.Option("--person", help="Person id (the wearer id of the products).")],
+    frame: Annotated[int, typer.Option("--frame", help="Frame index (the %05d of the images).")],
+    storage_root: Annotated[
+        Path | None, typer.Option(help="Where products are. Default: $EH_STORAGE_ROOT, else .dagster/storage.")
+    ] = None,
+    smpl_model_path: Annotated[
+        str, typer.Option(help="Your SMPL .pkl (or its folder), for a product fitted with SMPL.")
+    ] = "",
+) -> None:
+    """Write one person's fitted body mesh at one frame. Exits 2 on bad input (nothing written)."""
+    import dagster as dg
+
+    from eh_assets.io_manager import product_path
+    from eh_assets.paths import resolve_path
+    from eh_assets.resources import body_model_resource, storage_resource
+    from eh_core.capture import CaptureFormatError
+
+    try:
+        key = resolve_clip(clip)
+        root = resolve_path(storage_root) if storage_root is not None else storage_resource().resolved()
+        body_model = body_model_resource(smpl_model_path=smpl_model_path)
+        count = export_mesh_file(product_path(root, dg.AssetKey("meshes"), key), person, frame, out, body_model)
+    except (ExportError, CaptureFormatError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+    typer.echo(f"{out}: person {person}, frame {frame}, {count} vertices")
