@@ -1,5 +1,7 @@
 """What ``eh annotate`` does: register clips as partitions, materialize every annotation asset
-for each, in-process, against a given instance, and summarize the outcome per asset x clip."""
+for each, in-process, against a given instance, then the ``egoformer`` group (the model trained
+on all train clips, then what follows it per clip and over all clips), and summarize the outcome
+per asset x clip (clip ``-`` for an unpartitioned asset)."""
 
 from __future__ import annotations
 
@@ -18,6 +20,8 @@ from eh_core.capture import CaptureFormatError, slugify
 # Bookkeeping entries of the IO manager: not "key figures" of a product.
 _NOT_FIGURES = {"bytes", "schema_version"}
 _MAX_FIGURES = 6
+EGOFORMER_GROUP = "egoformer"
+UNPARTITIONED = "-"  # the clip column of an unpartitioned asset
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,26 +41,80 @@ class Outcome:
         return self.status in ("materialized", "passed", "warned")
 
 
-def annotation_assets(only: Sequence[str] = ()) -> list[dg.AssetsDefinition]:
+def _group(assets: Sequence[object], group: str) -> list[dg.AssetsDefinition]:
+    return [a for a in assets if isinstance(a, dg.AssetsDefinition) and group in a.group_names_by_key.values()]
+
+
+def _check_names(only: Sequence[str], assets: Sequence[object]) -> None:
+    known = {k.to_user_string() for g in (ANNOTATION_GROUP, EGOFORMER_GROUP) for a in _group(assets, g) for k in a.keys}
+    unknown = sorted(set(only) - known)
+    if unknown:
+        raise ValueError(f"unknown asset(s) {unknown}; annotation assets: {', '.join(sorted(known))}")
+
+
+def _wanted(only: Sequence[str], assets: Sequence[object]) -> set[dg.AssetKey]:
+    """The keys of ``only`` and everything upstream of them, over all ``assets``."""
+    every = [a for a in assets if isinstance(a, dg.AssetsDefinition)]
+    return set(dg.AssetSelection.assets(*only).upstream().resolve(every))
+
+
+def _with_checks(picked: list[dg.AssetsDefinition], checks: Sequence[object]) -> list[dg.AssetsDefinition]:
+    picked_keys = {k for a in picked for k in a.keys}
+    return picked + [c for c in checks if {k.asset_key for k in c.check_keys} <= picked_keys]
+
+
+def annotation_assets(only: Sequence[str] = (), assets: Sequence[object] | None = None,
+                      checks: Sequence[object] | None = None) -> list[dg.AssetsDefinition]:
     """Every asset and asset check of the ``annotation`` group (all partitioned by clip).
 
-    ``only``: asset names; then just those assets and everything upstream of them (with checks).
-    Raises ValueError naming an unknown asset.
+    ``only``: asset names (annotation or egoformer assets); then just the annotation assets they
+    need (themselves and everything upstream, with checks). Raises ValueError naming an unknown
+    asset. ``assets`` / ``checks``: the definitions to pick from (default: the code location's).
     """
-    picked = [
-        a for a in ASSETS
-        if isinstance(a, dg.AssetsDefinition) and ANNOTATION_GROUP in a.group_names_by_key.values()
-    ]
+    assets = ASSETS if assets is None else assets
+    picked = _group(assets, ANNOTATION_GROUP)
     if only:
-        known = {k.to_user_string() for a in picked for k in a.keys}
-        unknown = sorted(set(only) - known)
-        if unknown:
-            raise ValueError(f"unknown asset(s) {unknown}; annotation assets: {', '.join(sorted(known))}")
-        wanted = dg.AssetSelection.assets(*only).upstream().resolve(picked)
+        _check_names(only, assets)
+        wanted = _wanted(only, assets)
         picked = [a for a in picked if set(a.keys) & wanted]
-    picked_keys = {k for a in picked for k in a.keys}
-    checks = [c for c in ASSET_CHECKS if {k.asset_key for k in c.check_keys} <= picked_keys]
-    return picked + checks
+    return _with_checks(picked, ASSET_CHECKS if checks is None else checks)
+
+
+def egoformer_stages(only: Sequence[str] = (), assets: Sequence[object] | None = None
+                     ) -> list[tuple[bool, list[dg.AssetsDefinition]]]:
+    """The ``egoformer`` group's assets (all, or those ``only`` needs) in the order they can run:
+    a list of (partitioned, assets) stages. Each stage holds assets of one kind — unpartitioned
+    (run once over every clip, e.g. ``egoformer_model``) or partitioned by clip (run per clip,
+    e.g. ``egoformer_tracks``) — and a stage only needs earlier stages and the annotation assets.
+    Generic over whatever the group holds: an asset's stage is the number of kind changes on its
+    longest upstream path inside the group.
+    """
+    assets = ASSETS if assets is None else assets
+    picked = _group(assets, EGOFORMER_GROUP)
+    if only:
+        _check_names(only, assets)
+        wanted = _wanted(only, assets)
+        picked = [a for a in picked if set(a.keys) & wanted]
+    by_key = {k: a for a in picked for k in a.keys}
+    level: dict[dg.AssetsDefinition, tuple[int, bool]] = {}
+
+    def place(a: dg.AssetsDefinition) -> int:
+        if a not in level:
+            partitioned = a.partitions_def is not None
+            parents = {by_key[d] for k in a.keys for d in a.asset_deps[k] if d in by_key and by_key[d] is not a}
+            stage = 0 if partitioned else -1  # unpartitioned first when nothing orders them
+            for p in parents:
+                p_stage = place(p)
+                stage = max(stage, p_stage + (0 if (p.partitions_def is not None) == partitioned else 1))
+            level[a] = (stage, partitioned)
+        return level[a][0]
+
+    for a in picked:
+        place(a)
+    stages: dict[int, list[dg.AssetsDefinition]] = {}
+    for a in picked:
+        stages.setdefault(level[a][0], []).append(a)
+    return [(level[group[0]][1], group) for _, group in sorted(stages.items())]
 
 
 def find_clips(data_root: Path, wanted: Sequence[str] = ()) -> dict[str, Path]:
@@ -102,24 +160,35 @@ def annotate_clips(
     storage_root: Path | None = None,
     log_level: str = "CRITICAL",
     only: Sequence[str] = (),
+    assets: Sequence[object] | None = None,
+    checks: Sequence[object] | None = None,
+    resources: dict[str, object] | None = None,
 ) -> list[Outcome]:
-    """Register ``clips`` (partition keys) and materialize the annotation assets for each one
-    (``only``: just these assets and their upstream, see :func:`annotation_assets`).
+    """Register ``clips`` (partition keys), materialize the annotation assets for each one, then
+    the ``egoformer`` group stage by stage (:func:`egoformer_stages`): an unpartitioned stage
+    once (it reads every registered clip's products), a partitioned one per clip. ``only``: just
+    these assets and their upstream (see :func:`annotation_assets`).
 
-    One in-process run per clip; a failure in one clip does not stop the others. Dagster's own
-    log goes to the console at ``log_level`` (CRITICAL: only this command's summary is printed).
+    One in-process run per clip and stage; a failure in one clip does not stop the others, and an
+    egoformer asset whose upstream failed is reported ``skipped``. Dagster's own log goes to the
+    console at ``log_level`` (CRITICAL: only this command's summary is printed). ``assets``,
+    ``checks``, ``resources``: the definitions to run (default: the code location's).
     """
     known = set(instance.get_dynamic_partitions(CLIPS))
     new = [c for c in clips if c not in known]
     if new:
         instance.add_dynamic_partitions(CLIPS, new)
-    assets = annotation_assets(only)
-    resources = build_resources(data_root=data_root, storage_root=storage_root)
+    every = list(ASSETS if assets is None else assets)
+    every_checks = list(ASSET_CHECKS if checks is None else checks)
+    per_clip = annotation_assets(only, every, every_checks)
+    stages = egoformer_stages(only, every)
+    if resources is None:
+        resources = build_resources(data_root=data_root, storage_root=storage_root)
     run_config = {"loggers": {"console": {"config": {"log_level": log_level}}}}
     outcomes: list[Outcome] = []
     for clip in clips:
         result = dg.materialize(
-            assets,
+            per_clip,
             instance=instance,
             resources=resources,
             partition_key=clip,
@@ -127,8 +196,47 @@ def annotate_clips(
             run_config=run_config,
             tags={"eh/command": "annotate"},
         )
-        outcomes += _outcomes(result, assets, clip)
+        outcomes += _outcomes(result, per_clip, clip)
+    graph = [a for a in every if isinstance(a, dg.AssetsDefinition)]
+    for partitioned, stage in stages:
+        for clip in (clips if partitioned else [UNPARTITIONED]):
+            blocked = _failed_upstream(stage, graph, outcomes, clip)
+            if blocked:
+                outcomes += _skipped(stage, clip, f"not run: upstream {', '.join(blocked)} failed")
+                continue
+            result = dg.materialize(
+                [*graph, *every_checks],
+                selection=dg.AssetSelection.assets(*(k for a in stage for k in a.keys)),
+                instance=instance,
+                resources=resources,
+                partition_key=clip if partitioned else None,
+                raise_on_error=False,
+                run_config=run_config,
+                tags={"eh/command": "annotate"},
+            )
+            outcomes += _outcomes(result, stage, clip)
     return outcomes
+
+
+def _failed_upstream(stage: list[dg.AssetsDefinition], graph: list[dg.AssetsDefinition],
+                     outcomes: Sequence[Outcome], clip: str) -> list[str]:
+    """Upstream assets of ``stage`` that did not materialize: in any clip for an unpartitioned
+    stage (it reads them all), in ``clip`` or an unpartitioned run for a partitioned one."""
+    keys = [k for a in stage for k in a.keys]
+    upstream = {k.to_user_string() for k in dg.AssetSelection.assets(*keys).upstream().resolve(graph)} - {
+        k.to_user_string() for k in keys}
+    bad = {o.asset for o in outcomes if o.asset in upstream and o.status in ("failed", "skipped")
+           and (clip == UNPARTITIONED or o.clip in (clip, UNPARTITIONED))}
+    return sorted(bad)
+
+
+def _skipped(stage: list[dg.AssetsDefinition], clip: str, why: str) -> list[Outcome]:
+    out = []
+    for a in stage:
+        out += [Outcome(k.to_user_string(), clip, "skipped", {}, why) for k in a.keys]
+        out += [Outcome(f"{ck.asset_key.to_user_string()}:{ck.name}", clip, "skipped", {}, why)
+                for ck in sorted(a.check_keys, key=lambda k: k.to_user_string())]
+    return out
 
 
 def _outcomes(result: dg.ExecuteInProcessResult, assets: list[dg.AssetsDefinition], clip: str) -> list[Outcome]:
@@ -211,5 +319,6 @@ def format_summary(outcomes: Sequence[Outcome]) -> str:
         lines += [f"warning: {o.asset} [{o.clip}]: {o.error}" for o in warnings]
         lines += [f"error: {o.asset} [{o.clip}]: {o.error}" for o in errors]
     ok = sum(o.ok for o in outcomes)
-    lines.append(f"\n{ok}/{len(outcomes)} succeeded over {len({o.clip for o in outcomes})} clip(s)")
+    clips = {o.clip for o in outcomes} - {UNPARTITIONED}
+    lines.append(f"\n{ok}/{len(outcomes)} succeeded over {len(clips)} clip(s)")
     return "\n".join(lines)

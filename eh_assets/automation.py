@@ -17,6 +17,13 @@ sensor's run. This condition is eager without that branch:
 - ``~in_progress()`` / ``~any_deps_in_progress()``: nothing is requested while a run for the
   partition is on its way;
 - ``~any_deps_missing()``: never for a clip whose inputs are not there yet.
+
+An asset that sets its own condition keeps it. ``egoformer_model`` (unpartitioned, over every
+clip) does: ``AutomationCondition.on_missing()``, i.e. it is trained once, when it is missing
+and every registered clip has its products, and not again on each upstream change — any clip's
+rematerialized product would otherwise retrain the model (hours on a GPU with the paper's
+preset). Retraining is deliberate (the UI, ``eh annotate``). Its downstream assets
+(``egoformer_tracks`` per clip, ``tracking_benchmark``) follow it with :data:`UPSTREAM_UPDATED`.
 """
 
 from __future__ import annotations

@@ -43,8 +43,14 @@ SUFFIX = ".parquet"
 
 def product_path(root: Path, asset_key: dg.AssetKey, partition: str | None) -> Path:
     """Where the product of ``asset_key`` (one ``partition``, or unpartitioned) is stored."""
-    folder = root.joinpath(*asset_key.path)
+    folder = asset_folder(root, asset_key)
     return folder / f"{partition}{SUFFIX}" if partition is not None else folder.with_suffix(SUFFIX)
+
+
+def asset_folder(root: Path, asset_key: dg.AssetKey) -> Path:
+    """The folder of ``asset_key``'s files under the storage root (partitioned products live in
+    it; an unpartitioned asset may keep companion files there, e.g. model checkpoints)."""
+    return root.joinpath(*asset_key.path)
 
 
 def write_product(product: Product, path: Path, extra_metadata: dict[bytes, bytes] | None = None) -> None:

@@ -5,6 +5,11 @@ Cursor: the JSON list of partition keys the sensor has already handled, so a tic
 folders it has not seen. A folder whose partition already exists (registered by ``eh annotate``
 or by hand) is taken into the cursor without a run: whoever registered it ran it. Folders that
 disappear are left registered — deleting a partition would drop its history.
+
+The job stays per clip: it selects the ``annotation`` group only. The ``egoformer`` group
+(``egoformer_model`` over all clips, then per-clip tracks and the benchmark) is started by
+declarative automation once every clip's products exist (eh_assets/automation.py), or by
+``eh annotate``.
 """
 
 # No `from __future__ import annotations`: Dagster reads the context / resource annotations at runtime.

@@ -20,8 +20,11 @@ The dataset built from annotation products (poses_3d_refined, meshes, poses_2d) 
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
 from typing import Protocol, runtime_checkable
 
+import cv2
 import numpy as np
 import torch
 
@@ -157,3 +160,172 @@ class SyntheticEgoFormerDataset:
             "pose": pose,
             "joint_weights": weights,
         }
+
+
+# ============================================================================= preprocessing
+# The inputs of one instance, built the same way for training (``eh_models.annotation_dataset``)
+# and inference (``eh_models.root_estimator``): both call ``instance_inputs``.
+
+IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
+IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
+CROP_MARGIN = 1.25
+"""The crop is the box enlarged 1.25x about its centre, then widened or heightened to the model's
+W:H aspect (the top-down crop of SimpleBaseline / HRNet / ViTPose, and the simulator's
+``crop_padding``), so the whole person and a little context are in it, undistorted."""
+
+
+def read_image(path: str | os.PathLike[str], grey: bool = False) -> np.ndarray:
+    """(H, W, 3) uint8 RGB image from a file; a greyscale file (``grey``) is read as one channel
+    and repeated to 3. Raises CaptureFormatError naming the file when it is missing or unreadable."""
+    from eh_core.capture.errors import CaptureFormatError
+
+    path = Path(path)
+    if not path.is_file():
+        raise CaptureFormatError(path, "image not found")
+    image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE if grey else cv2.IMREAD_COLOR)
+    if image is None:
+        raise CaptureFormatError(path, "not a readable image")
+    if grey:
+        return np.repeat(image[:, :, None], 3, axis=2)
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+def normalise(image: np.ndarray) -> torch.Tensor:
+    """(H, W, 3) uint8 RGB -> (3, H, W) float32, ImageNet mean/std normalised."""
+    x = (image.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
+    return torch.from_numpy(np.ascontiguousarray(x.transpose(2, 0, 1)))
+
+
+def view_tensor(image: np.ndarray, config: EgoFormerConfig) -> torch.Tensor:
+    """A whole view resized to H x W (aspect not kept, as the paper's 256x192 input) -> (3, H, W)."""
+    resized = cv2.resize(image, (config.image_width, config.image_height), interpolation=cv2.INTER_AREA)
+    return normalise(resized)
+
+
+def box_masks(boxes_xyxy: np.ndarray, image_size: tuple[int, int], config: EgoFormerConfig) -> torch.Tensor:
+    """Boxes (N, 4) in pixels of an image of ``image_size`` (width, height) -> masks (N, 1, H, W):
+    1 where the centre of a model-input pixel falls inside the box (pixel-centre convention both
+    ways). A box smaller than one input pixel still marks the pixel holding its centre."""
+    boxes = np.asarray(boxes_xyxy, dtype=np.float64).reshape(-1, 4)
+    width, height = image_size
+    h, w = config.image_height, config.image_width
+    xs = (np.arange(w) + 0.5) * width / w - 0.5  # image x of each input column centre
+    ys = (np.arange(h) + 0.5) * height / h - 0.5
+    inside_x = (xs[None] >= boxes[:, 0:1]) & (xs[None] <= boxes[:, 2:3])  # (N, W)
+    inside_y = (ys[None] >= boxes[:, 1:2]) & (ys[None] <= boxes[:, 3:4])  # (N, H)
+    masks = (inside_y[:, :, None] & inside_x[:, None, :]).astype(np.float32)
+    for i in np.flatnonzero(masks.reshape(len(boxes), -1).sum(1) == 0):
+        cx, cy = (boxes[i, 0] + boxes[i, 2]) / 2, (boxes[i, 1] + boxes[i, 3]) / 2
+        if np.isfinite(cx) and np.isfinite(cy):
+            col = int(np.clip(np.floor((cx + 0.5) * w / width), 0, w - 1))
+            row = int(np.clip(np.floor((cy + 0.5) * h / height), 0, h - 1))
+            masks[i, row, col] = 1.0
+    return torch.from_numpy(masks[:, None])
+
+
+def crop_windows(boxes_xyxy: np.ndarray, config: EgoFormerConfig, margin: float = CROP_MARGIN) -> np.ndarray:
+    """Boxes (N, 4) -> crop windows (N, 4) ``[x0, y0, width, height]`` in image pixels, where
+    (x0, y0) is the window's top-left *edge* (a whole image is ``[-0.5, -0.5, W, H]``): the box
+    scaled by ``margin`` about its centre and grown to the model's W:H aspect."""
+    boxes = np.asarray(boxes_xyxy, dtype=np.float64).reshape(-1, 4)
+    centre = (boxes[:, :2] + boxes[:, 2:]) / 2
+    size = np.maximum(boxes[:, 2:] - boxes[:, :2], 1.0) * margin
+    aspect = config.image_width / config.image_height
+    width = np.maximum(size[:, 0], size[:, 1] * aspect)
+    height = width / aspect
+    return np.stack([centre[:, 0] - width / 2, centre[:, 1] - height / 2, width, height], axis=1)
+
+
+def to_window(points: np.ndarray, window: np.ndarray, out_size: tuple[int, int]) -> np.ndarray:
+    """Image pixels (..., 2) -> pixels of the window (4,) resampled to ``out_size`` (width, height)."""
+    x0, y0, ww, wh = window
+    scale = np.array([out_size[0] / ww, out_size[1] / wh])
+    return (np.asarray(points, dtype=np.float64) - np.array([x0, y0])) * scale - 0.5
+
+
+def crop_tensor(image: np.ndarray, window: np.ndarray, config: EgoFormerConfig) -> torch.Tensor:
+    """The window (4,) of an (H, W, 3) uint8 image, resampled to the model's H x W -> (3, H, W)
+    normalised; outside the image is black. One affine warp (cv2), same mapping as ``to_window``."""
+    x0, y0, ww, wh = window
+    sx, sy = config.image_width / ww, config.image_height / wh
+    M = np.array([[sx, 0.0, -x0 * sx - 0.5], [0.0, sy, -y0 * sy - 0.5]])
+    crop = cv2.warpAffine(image, M, (config.image_width, config.image_height), flags=cv2.INTER_LINEAR,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
+    return normalise(crop)
+
+
+def upright_turns(R_cam_world: np.ndarray, ground_normal: np.ndarray) -> int:
+    """Quarter turns k in {-1, 0, 1, 2} that make a camera upright: the camera turned by k x 90 deg
+    about its optical axis (``turn_rotation``) has its y axis nearest to world down (-normal).
+
+    Aria stores RGB in sensor orientation (docs/capture-format.md), whose image x points down, so
+    a BEV in the raw camera's x-z plane would be a vertical plane; in the upright frame the x-z
+    plane is the (pitched) horizontal one and the image bottom shows the near floor. k = 0 for a
+    camera that is already upright (the release's rotated images, exo-style cameras)."""
+    down = np.asarray(R_cam_world, dtype=np.float64) @ -np.asarray(ground_normal, dtype=np.float64)
+    candidates = {0: down[1], 1: -down[0], -1: down[0], 2: -down[1]}  # y of turn_rotation(k) @ down
+    return max(candidates, key=candidates.get)
+
+
+def turn_rotation(turns: int) -> np.ndarray:
+    """(3, 3) ``R_upright_cam``: camera-frame points -> the frame of the image turned ``turns`` x 90 deg
+    counter-clockwise (``np.rot90``): x' = y, y' = -x for one turn."""
+    c, s = np.cos(np.pi / 2 * turns).round(), np.sin(np.pi / 2 * turns).round()
+    return np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def turn_points(points: np.ndarray, turns: int, image_size: tuple[int, int]) -> np.ndarray:
+    """Pixels (..., 2) of an image of ``image_size`` (width, height) -> pixels of ``np.rot90(image, turns)``."""
+    p = np.asarray(points, dtype=np.float64)
+    width, height = image_size
+    x, y = p[..., 0], p[..., 1]
+    k = turns % 4
+    if k == 0:
+        out = (x, y)
+    elif k == 1:
+        out = (y, width - 1 - x)
+    elif k == 2:
+        out = (width - 1 - x, height - 1 - y)
+    else:
+        out = (height - 1 - y, x)
+    return np.stack(out, axis=-1)
+
+
+def turn_boxes(boxes_xyxy: np.ndarray, turns: int, image_size: tuple[int, int]) -> np.ndarray:
+    """Boxes (N, 4) -> the same boxes in ``np.rot90(image, turns)`` (corners turned, re-sorted)."""
+    b = np.asarray(boxes_xyxy, dtype=np.float64).reshape(-1, 4)
+    corners = turn_points(np.stack([b[:, :2], b[:, 2:]], axis=1), turns, image_size)  # (N, 2, 2)
+    return np.concatenate([corners.min(axis=1), corners.max(axis=1)], axis=1)
+
+
+def instance_inputs(rgb: np.ndarray, left: np.ndarray | None, right: np.ndarray | None,
+                    boxes_xyxy: np.ndarray, config: EgoFormerConfig,
+                    turns: int = 0) -> tuple[dict[str, torch.Tensor], np.ndarray]:
+    """The model inputs of N boxes of one ego frame, and their crop windows (N, 4) in pixels of the
+    turned RGB image.
+
+    rgb (H, W, 3) uint8 RGB; left / right (h, w, 3) uint8 (greyscale repeated) or None (then a
+    zero tensor: the normalised mean image, i.e. no information); boxes in pixels of ``rgb``.
+    Every image and the boxes are first turned by ``turns`` quarter turns (``upright_turns``),
+    so the model always sees upright views. Returns ``rgb``, ``left``, ``right``, ``crop``
+    (N, 3, H, W) and ``mask`` (N, 1, H, W), the dict keys of ``INPUT_KEYS``.
+    """
+    size = (rgb.shape[1], rgb.shape[0])
+    boxes = turn_boxes(boxes_xyxy, turns, size)
+    rgb = np.ascontiguousarray(np.rot90(rgb, turns))
+    left, right = (np.ascontiguousarray(np.rot90(v, turns)) if v is not None else None for v in (left, right))
+    n = len(boxes)
+    shape = (3, config.image_height, config.image_width)
+
+    def whole(image: np.ndarray | None) -> torch.Tensor:
+        t = view_tensor(image, config) if image is not None else torch.zeros(shape)
+        return t.unsqueeze(0).expand(n, *shape)
+
+    windows = crop_windows(boxes, config)
+    crops = [crop_tensor(rgb, w, config) for w in windows]
+    inputs = {
+        "rgb": whole(rgb), "left": whole(left), "right": whole(right),
+        "mask": box_masks(boxes, (rgb.shape[1], rgb.shape[0]), config),
+        "crop": torch.stack(crops) if crops else torch.zeros((0, *shape)),
+    }
+    return inputs, windows

@@ -1,5 +1,7 @@
 """``eh annotate``: register the clips as partitions and materialize every annotation asset for
-each of them, in-process, against the persistent instance; then print one row per asset x clip.
+each of them, in-process, against the persistent instance; then the ``egoformer`` group (the model
+trained on every train clip once, then its per-clip and all-clip followers); then print one row
+per asset x clip (clip ``-`` for an unpartitioned asset).
 
 Dagster is imported inside the command so that ``eh --help`` stays quick."""
 
@@ -29,6 +31,10 @@ def annotate(
     verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Show Dagster's run log.")] = False,
 ) -> None:
     """Annotate every clip under DATA_ROOT: register partitions, materialize all assets, print a summary.
+
+    After the per-clip annotation assets, the egoformer group runs: egoformer_model once over all
+    registered clips (trained on the train clips), then egoformer_tracks per clip, then
+    tracking_benchmark. --asset X runs X and everything it needs upstream.
 
     Exits 1 if any asset failed (or a check failed at ERROR severity; WARN checks are listed but
     do not fail the run), 2 for a bad data root, --clip or --asset.
