@@ -7,15 +7,18 @@ inputs
     ``mask``: (1, H, W) float32, 1 inside the person's box in the RGB image, else 0.
     ``crop``: (3, H, W) float32, the box cropped from the RGB image and resized to H x W, normalised.
 targets
-    ``root_cam``: (3,) float32, 3D root in the RGB camera frame (metres, OpenCV); NaN if unknown.
+    ``root_cam``: (3,) float32, 3D root in the *upright* RGB camera frame (metres, OpenCV axes after
+    the whole quarter turns about the optical axis that bring world down near image +y, see
+    ``upright_turns``; Aria RGB is stored in sensor orientation); NaN if unknown.
     ``bev_bin``: (2,) float32, continuous (p, q) log-polar bin of the root (``eh_models.bev``).
     ``bev``: (P, Q) float32 Gaussian BEV target (all zeros where the root is unknown or off the grid).
     ``body``: (K,) float32 body parameters; ``body_valid``: () bool, False where no mesh fit exists.
     ``joints_2d``: (J, 2) float32, COCO-17 (x, y) in heatmap pixels of the crop (H/4, W/4); NaN if missing.
     ``pose``: (J, H/4, W/4) float32 Gaussian heatmaps; ``joint_weights``: (J,) float32, 0 for missing joints.
 
-The dataset built from annotation products (poses_3d_refined, meshes, poses_2d) implements
-``EgoFormerDataset`` later; ``SyntheticEgoFormerDataset`` is for tests and benchmarks.
+``eh_models.annotation_dataset.AnnotationEgoFormerDataset`` builds these samples from a clip's
+annotation products (poses_3d_refined, meshes, poses_2d); ``SyntheticEgoFormerDataset`` is for
+tests and benchmarks.
 """
 
 from __future__ import annotations

@@ -72,7 +72,8 @@ def checkpoint_name(config: EgoFormerConfig, train_clips: list[str], fingerprint
 
 
 def train_model_product(config: EgoFormerConfig, dataset, checkpoint_dir: str | Path,
-                        on_epoch: Callable[[dict], None] | None = None) -> EgoFormerModel:
+                        on_epoch: Callable[[dict], None] | None = None,
+                        device: str = "cpu") -> EgoFormerModel:
     """Train on ``dataset`` (an ``EgoFormerDataset`` with ``clips``, ``root_height_m`` and
     ``fingerprint()``, e.g. ``ConcatEgoFormerDataset``) and store the checkpoint in
     ``checkpoint_dir / checkpoint_name(...)`` with ``root_height_m`` and ``train_clips`` added.
@@ -87,7 +88,7 @@ def train_model_product(config: EgoFormerConfig, dataset, checkpoint_dir: str | 
     work = folder / f".work-{Path(name).stem}"
     t0 = time.perf_counter()
     try:
-        result = train_egoformer(config, dataset, work, on_epoch=on_epoch)
+        result = train_egoformer(config, dataset, work, on_epoch=on_epoch, device=device)
         payload = read_checkpoint(result.checkpoint)
         payload["root_height_m"] = float(dataset.root_height_m)
         payload["train_clips"] = list(dataset.clips)

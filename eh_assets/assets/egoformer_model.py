@@ -44,18 +44,17 @@ class EgoFormerModelConfig(dg.Config):
     image_height: Optional[int] = Field(None, description="Input H, a multiple of 16 (None: tiny 64, paper 256).")
     image_width: Optional[int] = Field(None, description="Input W, a multiple of 16 (None: tiny 48, paper 192).")
     seed: int = Field(0, description="Seed of initialisation and data order (training is deterministic per seed).")
-    device: str = Field("auto", description="Torch device for training: 'auto' or 'cpu'. train_egoformer trains on "
-                                            "CPU (a device argument is requested), so 'cuda' is refused.")
+    device: str = Field("auto", description="Torch device for training: 'auto' (CUDA when available, else CPU), "
+                                            "'cpu', 'cuda' or 'cuda:N'.")
     mae_checkpoint: str = Field("", description="Local timm-format MAE-Base file to initialise the three encoders "
                                                 "('' : from scratch; the paper starts from MAE-Base).")
 
 
 def _device(config: EgoFormerModelConfig) -> str:
-    device = str(resolve_device(config.device)) if config.device != "auto" else "cpu"
-    if device != "cpu":
-        raise ValueError(f"egoformer_model: device {config.device!r}: training runs on CPU only for now "
-                         "(eh_models.train.train_egoformer has no device argument)")
-    return device
+    device = resolve_device(config.device)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"egoformer_model: device {config.device!r} asked for, but torch sees no CUDA device")
+    return str(device)
 
 
 @dg.asset(
@@ -95,7 +94,8 @@ def egoformer_model(context: dg.AssetExecutionContext, config: EgoFormerModelCon
     torch.set_num_threads(1)  # CPU: small ops on shared cores, where more threads cost more than they give
     try:
         product = train_model_product(model_config, dataset, asset_folder(storage, context.asset_key) / "checkpoints",
-                                      on_epoch=lambda row: context.log.info(f"epoch {row['epoch']}: {row}"))
+                                      on_epoch=lambda row: context.log.info(f"epoch {row['epoch']}: {row}"),
+                                      device=device)
         fit = evaluate(product.root_estimator(device=device).model, dataset, model_config.batch_size)
     finally:
         torch.set_num_threads(threads)
