@@ -1,8 +1,19 @@
 """Multi-object trackers (Stage 3): SORT and ByteTrack on 2D boxes, and the generic ByteTrack
-core with an optional 3D root term that the 3D-aware trackers (SimpleBaseline, EgoFormer) feed."""
+core with an optional 3D root term that the 3D-aware trackers (SimpleBaseline, EgoFormer) feed;
+ego-view tracking and its Table-1 evaluation (``ego``), root estimators (``roots``)."""
 
 from eh_core.tracking.association import association_cost, linear_assignment
 from eh_core.tracking.bytetrack import ByteTrackConfig, ByteTracker
+from eh_core.tracking.ego import (
+    EgoTrackingConfig,
+    EgoTracks,
+    GroundTruthRule,
+    TrackingBenchmark,
+    benchmark_markdown,
+    evaluate_ego_tracks,
+    track_clip,
+    track_ego_view,
+)
 from eh_core.tracking.kalman import (
     BoxKalmanFilter,
     PointKalmanFilter,
@@ -10,6 +21,15 @@ from eh_core.tracking.kalman import (
     ltwh_to_usr,
     roots_camera_to_world,
     usr_to_ltwh,
+)
+from eh_core.tracking.roots import (
+    DepthModel,
+    EgoFrame,
+    GroundContactRootEstimator,
+    MonocularDepthRootEstimator,
+    OnnxDepthModel,
+    RootEstimator,
+    ego_frames,
 )
 from eh_core.tracking.runner import TRACKERS, make_tracker, sequence_length_and_rate, track_mot
 from eh_core.tracking.sort import SortConfig, SortTracker
@@ -20,6 +40,16 @@ __all__ = [
     "BoxKalmanFilter",
     "ByteTrackConfig",
     "ByteTracker",
+    "DepthModel",
+    "EgoFrame",
+    "EgoTrackingConfig",
+    "EgoTracks",
+    "GroundContactRootEstimator",
+    "GroundTruthRule",
+    "MonocularDepthRootEstimator",
+    "OnnxDepthModel",
+    "RootEstimator",
+    "TrackingBenchmark",
     "FrameTracks",
     "PointKalmanFilter",
     "RootFilterConfig",
@@ -29,11 +59,16 @@ __all__ = [
     "Track",
     "TrackState",
     "association_cost",
+    "benchmark_markdown",
+    "ego_frames",
+    "evaluate_ego_tracks",
     "linear_assignment",
     "ltwh_to_usr",
     "make_tracker",
     "roots_camera_to_world",
     "sequence_length_and_rate",
+    "track_clip",
+    "track_ego_view",
     "track_mot",
     "usr_to_ltwh",
 ]

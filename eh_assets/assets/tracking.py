@@ -1,0 +1,141 @@
+"""``egoformer_tracks`` (per test clip: SORT, ByteTrack, SimpleBaseline and EgoFormer in every
+ego RGB view) and ``tracking_benchmark`` (all clips: the paper's Table 1) — paper sec. 5."""
+
+# No `from __future__ import annotations`: Dagster reads the context / config annotations at runtime.
+
+import dataclasses
+from pathlib import Path
+
+import dagster as dg
+from pydantic import Field
+
+from eh_assets.assets._clip_asset import OWNERS, PRODUCT_IO_MANAGER_KEY
+from eh_assets.instance import GPU_POOL
+from eh_assets.partitions import clips_partitions
+from eh_core.camera_poses import CameraPoses
+from eh_core.capture import ClipManifest
+from eh_core.capture.estimates import read_detections
+from eh_core.tracking.ego import (
+    DISPLAY_NAMES,
+    EgoTracks,
+    EgoTrackingConfig,
+    GroundTruthRule,
+    TrackingBenchmark,
+    benchmark_markdown,
+    empty_ego_tracks,
+    evaluate_ego_tracks,
+    has_ego_ground_truth,
+    track_clip,
+)
+from eh_core.tracking.roots import GroundContactConfig, GroundContactRootEstimator
+from eh_models.model_product import EgoFormerModel
+
+EGOFORMER_GROUP = "egoformer"
+CHECK_TRACKS = "every_tracker_tracked"
+CHECK_ALL_CLIPS = "every_tracker_on_every_test_clip"
+_T = EgoTrackingConfig()
+_G = GroundContactConfig()
+_R = GroundTruthRule()
+
+
+class EgoTracksConfig(dg.Config):
+    trackers: list[str] = Field(
+        ["sort", "bytetrack", "simple_baseline", "egoformer"],
+        description="Trackers to run (paper Table 1 rows): sort, bytetrack, simple_baseline (ByteTrack + "
+                    "ground-contact roots), egoformer (ByteTrack + EgoFormer BEV roots).")
+    w3d: float = Field(_T.w3d, description="Weight of the 3D root distance in the 3D-aided runs (w2d = 1; chosen on a synthetic train clip, benchmarks/tracking.py).")
+    distance_scale_m: float = Field(_T.distance_scale_m, description="3D distance (m) at which the 3D cost reaches 1 (chosen with w3d on a train clip, benchmarks/tracking.py).")
+    gate_max_distance_m: float = Field(_T.gate_max_distance_m, description="3D gate, metres (ByteTrackConfig default).")
+    motion: str = Field("kalman", description="Box motion model of every tracker: 'kalman' (SORT's KF-2D, as published) or "
+                                              "'static' (no motion model; the ablation of benchmarks/tracking.py, where head turns make the KF-2D lag).")
+    root_height_m: float = Field(_G.root_height_m, description="SimpleBaseline pelvis height above the ground (0.53 x 1.70 m stature).")
+    egoformer_device: str = Field("auto", description="Torch device of the EgoFormer estimator (auto: GPU when present).")
+    min_visible_fraction: float = Field(_R.min_visible_fraction, description="gt_* figures: ground-truth boxes seen less are ignored (simulated detector's 50 % point).")
+
+
+def _tracking_config(config: EgoTracksConfig) -> EgoTrackingConfig:
+    base = EgoTrackingConfig()
+    return EgoTrackingConfig(
+        sort=dataclasses.replace(base.sort, motion=config.motion),
+        bytetrack=dataclasses.replace(base.bytetrack, motion=config.motion),
+        w3d=config.w3d, distance_scale_m=config.distance_scale_m, gate_max_distance_m=config.gate_max_distance_m,
+    )
+
+
+@dg.asset(
+    partitions_def=clips_partitions, group_name=EGOFORMER_GROUP, owners=OWNERS, io_manager_key=PRODUCT_IO_MANAGER_KEY,
+    code_version="1", kinds={"python", "parquet", "pytorch"},
+    pool=GPU_POOL,  # EgoFormer inference runs on the GPU when there is one (egoformer_device "auto")
+    check_specs=[dg.AssetCheckSpec(CHECK_TRACKS, asset="egoformer_tracks",
+                                   description="Each tracker produced tracks on this test clip.")],
+)
+def egoformer_tracks(context: dg.AssetExecutionContext, config: EgoTracksConfig, clip_manifest: ClipManifest,
+                     camera_poses: CameraPoses, egoformer_model: EgoFormerModel):
+    """Every tracker on the ego RGB detections (estimates/detections.parquet) of every wearer of a
+    test clip; 3D-aided trackers map their roots to the world through camera_poses. Train clips
+    give an empty product (they trained the model)."""
+    root = Path(clip_manifest.root)
+    if clip_manifest.split == "train":
+        yield dg.Output(empty_ego_tracks(clip_manifest.clip, root, skipped="train clip"),
+                        metadata={"skipped": "train clip"})
+        yield dg.AssetCheckResult(check_name=CHECK_TRACKS, passed=True, metadata={"skipped": "train clip"})
+        return
+    estimators = {}
+    if "simple_baseline" in config.trackers:
+        estimators["simple_baseline"] = GroundContactRootEstimator(GroundContactConfig(root_height_m=config.root_height_m))
+    if "egoformer" in config.trackers:
+        estimators["egoformer"] = egoformer_model.root_estimator(device=config.egoformer_device)
+    tracks = track_clip(root, clip_manifest, camera_poses, read_detections(root), config.trackers, estimators,
+                        _tracking_config(config))
+    rows_per_tracker = {t: int((tracks.tracker == t).sum()) for t in config.trackers}
+    metadata: dict[str, object] = {"devices": len(clip_manifest.ego_devices)}
+    metadata.update({f"{t}_rows": n for t, n in rows_per_tracker.items()})
+    metadata.update({f"{t}_ids": len({(d, i) for d, i in zip(tracks.device[tracks.tracker == t],
+                                                             tracks.track_id[tracks.tracker == t])})
+                     for t in config.trackers})
+    if clip_manifest.has_gt:
+        rule = GroundTruthRule(min_visible_fraction=config.min_visible_fraction)
+        for row in evaluate_ego_tracks(tracks, root, rule):
+            for key in ("IDF1", "MOTA", "HOTA", "IDs", "FP", "FN"):
+                metadata[f"gt_{row['tracker']}_{key}"] = float(row[key])
+    yield dg.Output(tracks, metadata=metadata)
+    empty = [t for t, n in rows_per_tracker.items() if n == 0]
+    yield dg.AssetCheckResult(check_name=CHECK_TRACKS, passed=not empty, severity=dg.AssetCheckSeverity.WARN,
+                              metadata={"trackers_without_tracks": ", ".join(empty) or "-", **rows_per_tracker})
+
+
+class TrackingBenchmarkConfig(dg.Config):
+    min_visible_fraction: float = Field(_R.min_visible_fraction, description="Ground-truth boxes seen less are ignored, for every tracker alike (simulated detector's 50 % point).")
+
+
+@dg.asset(
+    group_name=EGOFORMER_GROUP, owners=OWNERS, io_manager_key=PRODUCT_IO_MANAGER_KEY, code_version="1",
+    kinds={"python", "parquet"},
+    ins={"egoformer_tracks": dg.AssetIn(partition_mapping=dg.AllPartitionMapping())},
+    check_specs=[dg.AssetCheckSpec(CHECK_ALL_CLIPS, asset="tracking_benchmark",
+                                   description="Each tracker produced tracks on every test clip.")],
+)
+def tracking_benchmark(context: dg.AssetExecutionContext, config: TrackingBenchmarkConfig,
+                       egoformer_tracks: dict[str, EgoTracks]):
+    """The paper's Table 1 over every test clip with ground truth: IDF1, MOTA, MOTP, FP, FN, IDs, Rcll, Prcn, plus
+    HOTA, one row per tracker (summed over devices and clips), tracker frames/s and root
+    estimator instances/s."""
+    tested = {clip: t for clip, t in sorted(egoformer_tracks.items()) if not t.skipped}
+    scored = {clip: t for clip, t in tested.items() if has_ego_ground_truth(t)}
+    rule = GroundTruthRule(min_visible_fraction=config.min_visible_fraction)
+    rows = evaluate_ego_tracks(list(scored.values()), rule=rule) if scored else []
+    benchmark = TrackingBenchmark.from_rows(rows, clips=list(scored), rule=rule)
+    metadata: dict[str, object] = {
+        "clips": len(scored), "test_clips_without_gt": ", ".join(sorted(set(tested) - set(scored))) or "-",
+        "table": dg.MetadataValue.md(benchmark_markdown(benchmark)),
+    }
+    for row in rows:
+        for key in ("IDF1", "MOTA", "HOTA", "IDs", "tracker_fps"):
+            metadata[f"{row['tracker']}_{key}"] = float(row[key])
+    yield dg.Output(benchmark, metadata=metadata)
+    trackers = sorted({name for t in tested.values() for name in t.trackers})
+    missing = [f"{DISPLAY_NAMES.get(name, name)} on {clip}" for clip, t in tested.items() for name in trackers
+               if not (t.tracker == name).any()]
+    yield dg.AssetCheckResult(check_name=CHECK_ALL_CLIPS, passed=bool(tested) and not missing,
+                              severity=dg.AssetCheckSeverity.WARN,
+                              metadata={"test_clips": len(tested), "missing": "; ".join(missing) or "-"})
