@@ -24,7 +24,7 @@ from eh_core.evaluation.camera_poses import evaluate_camera_poses  # noqa: E402
 HEADER = ("clip", "source", "exo reg.", "ego reg./given", "matches/frame med.", "PnP inliers med.", "fit rms px",
           "reproj. px", "exo rot. med. deg", "exo pos. med. m", "ego rot. max deg", "ego pos. max m",
           "ground err. m", "head height med. m", "s inputs",
-          "s sfm", "s localize", "s align", "s BA", "s ground", "s total")
+          "s sfm", "s localize", "s align", "s BA", "s ground", "s total", "CPU s")
 
 
 def main() -> None:
@@ -36,21 +36,31 @@ def main() -> None:
     parser.add_argument("--max-features", type=int, default=CameraPosesSettings.sfm_max_num_features)
     parser.add_argument("--no-localize", action="store_true", help="the old path: RGB frames in incremental mapping")
     parser.add_argument("--ego-in-sfm", action="store_true", help="RGB frames in the mapping and localized")
+    parser.add_argument("--sfm-threads", type=int, default=CameraPosesSettings.sfm_num_threads,
+                        help="threads of SfM (1: deterministic)")
+    parser.add_argument("--gravity-metric", action=argparse.BooleanOptionalAction,
+                        default=CameraPosesSettings.ba_gravity_metric_vio,
+                        help="rig BA: VIO worlds related by yaw + translation only")
+    parser.add_argument("--merge-exo-frames", action=argparse.BooleanOptionalAction,
+                        default=CameraPosesSettings.ba_merge_exo_frames,
+                        help="rig BA: one observation per (exo camera, point)")
     args = parser.parse_args()
     settings = dataclasses.replace(CameraPosesSettings(), source=args.source, ego_frame_step=args.ego_frame_step,
                                    exo_frames_per_camera=args.exo_frames, sfm_max_num_features=args.max_features,
-                                   localize_ego=not args.no_localize, ego_in_sfm=args.ego_in_sfm)
+                                   localize_ego=not args.no_localize, ego_in_sfm=args.ego_in_sfm,
+                                   sfm_num_threads=args.sfm_threads,
+                                   ba_gravity_metric_vio=args.gravity_metric, ba_merge_exo_frames=args.merge_exo_frames)
     print("| " + " | ".join(HEADER) + " |")
     print("|" + "---|" * len(HEADER))
     for clip in args.clips:
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         try:
             poses, report = solve_camera_poses_with_report(clip, settings)
         except Exception as error:  # a benchmark reports the failure and goes on
             print(f"| {clip.name} | failed after {time.perf_counter() - start:.1f} s: "
                   f"{type(error).__name__}: {str(error)[:300]} |")
             continue
-        total = time.perf_counter() - start
+        total, cpu = time.perf_counter() - start, time.process_time() - cpu_start  # CPU: all threads
         scores = evaluate_camera_poses(poses, clip) if (clip / "gt").is_dir() else {}
         given = sum(len(v) for v in report.ego_images.values())
         registered = sum(len(v) for v in report.registered_ego.values())
@@ -69,7 +79,7 @@ def main() -> None:
                f"{report.head_height_median_m:.3f}",
                f"{s.get('inputs', 0):.1f}", f"{s.get('sfm', 0):.1f}", f"{s.get('localization', 0):.1f}",
                f"{s.get('alignment', 0):.2f}", f"{s.get('bundle_adjustment', 0):.1f}",
-               f"{s.get('ground', 0):.2f}", f"{total:.1f}")
+               f"{s.get('ground', 0):.2f}", f"{total:.1f}", f"{cpu:.1f}")
         print("| " + " | ".join(row) + " |", flush=True)
 
 

@@ -248,7 +248,10 @@ class CameraPosesSettings:
     sfm_max_image_size: int = 3200
     sfm_first_octave: int = -1
     sfm_matcher: str = "exhaustive"
-    sfm_num_threads: int = 2
+    sfm_num_threads: int = 1  # SfM (SIFT, matching, mapping): 1 is deterministic (SfmConfig.num_threads)
+    localization_num_threads: int = 2  # SIFT of the RGB frames (per image, read back by name: deterministic)
+    sfm_peak_threshold: float = 0.02 / 3  # SIFT peak threshold of exo and RGB frames (COLMAP default)
+    sfm_guided_matching: bool = False  # SfmConfig.guided_matching
     sfm_seed: int = 0
     ransac_iterations: int = 500
     ransac_sample_size: int = 3
@@ -260,6 +263,8 @@ class CameraPosesSettings:
     ego_pnp_min_inliers: int = 15  # PnP inliers for a frame to count as registered (this project)
     ego_refine_gate_px: float = 4.0  # matches within this enter the joint VIO->SfM fit (this project)
     rig_bundle_adjustment: bool = True  # localized: one BA of exo poses, points and every device's VIO similarity
+    ba_gravity_metric_vio: bool = False  # rig BA: each VIO world into the first by yaw + translation (z up, metric)
+    ba_merge_exo_frames: bool = False  # rig BA: one observation per (exo camera, point), median over its frames
     min_inlier_ratio: float = 0.5
     ground_threshold_m: float = 0.1
     ground_iterations: int = 1000
@@ -481,7 +486,8 @@ def _localization_config(config: CameraPosesSettings):
     from eh_core.ego_registration import LocalizationConfig
 
     return LocalizationConfig(max_num_features=config.sfm_max_num_features, first_octave=config.sfm_first_octave,
-                              num_threads=config.sfm_num_threads, max_error_px=config.ego_pnp_max_error_px,
+                              peak_threshold=config.sfm_peak_threshold,
+                              num_threads=config.localization_num_threads, max_error_px=config.ego_pnp_max_error_px,
                               min_inliers=config.ego_pnp_min_inliers, refine_gate_px=config.ego_refine_gate_px,
                               seed=config.sfm_seed)
 
@@ -496,7 +502,8 @@ def _run_sfm(images, cameras, config: CameraPosesSettings, ego_frames: dict | No
 
     sfm_config = SfmConfig(num_threads=config.sfm_num_threads, max_num_features=config.sfm_max_num_features,
                            first_octave=config.sfm_first_octave, max_image_size=config.sfm_max_image_size,
-                           matcher=config.sfm_matcher, seed=config.sfm_seed)
+                           matcher=config.sfm_matcher, seed=config.sfm_seed,
+                           peak_threshold=config.sfm_peak_threshold, guided_matching=config.sfm_guided_matching)
 
     def solve(work: Path) -> _Reconstruction:
         result = run_sfm(images, cameras, work, refine_intrinsics=config.refine_intrinsics, config=sfm_config)
@@ -514,7 +521,7 @@ def _run_sfm(images, cameras, config: CameraPosesSettings, ego_frames: dict | No
             localizations = localize_frames(features, {n: v[1] for n, v in ego_frames.items()}, model, loc_config)
             if not np.array_equal(model.point_ids, result.point3D_ids):
                 raise AssertionError("model_descriptors and run_sfm disagree on the point order")
-            observations = _observations(result.model_dir, model.point_ids)
+            observations = _observations(result.model_dir, model.point_ids, config.ba_merge_exo_frames)
         return _Reconstruction(
             T_cam_world={n: im.T_cam_world for n, im in result.images.items()},
             cameras={g: (c.model, c.width, c.height, c.params) for g, c in result.cameras.items()},
@@ -548,8 +555,12 @@ def _read_workplace(folder: Path, images: dict) -> _Reconstruction:
                            sorted(set(images) - set(T)))
 
 
-def _observations(model_dir: Path, point_ids: np.ndarray) -> dict:
-    """Exo group -> ((K,) rows into ``point_ids``, (K, 2) COLMAP pixels), all frames of a group."""
+def _observations(model_dir: Path, point_ids: np.ndarray, merge_frames: bool = False) -> dict:
+    """Exo group -> ((K,) rows into ``point_ids``, (K, 2) COLMAP pixels), all frames of a group.
+
+    ``merge_frames``: one observation per (group, point), the median of its frames' keypoints. A
+    static camera's frames see the static scene in the same pixels, with the same keypoint error:
+    counted once per frame, they would weigh as independent measurements that they are not."""
     import pycolmap
 
     from eh_core.sfm import image_group
@@ -564,6 +575,11 @@ def _observations(model_dir: Path, point_ids: np.ndarray) -> dict:
             a = np.array(pts, dtype=np.float64)
             rows, uv = out.get(image_group(image.name), (np.zeros(0, np.int64), np.zeros((0, 2))))
             out[image_group(image.name)] = (np.r_[rows, a[:, 0].astype(np.int64)], np.r_[uv, a[:, 1:]])
+    if merge_frames:
+        for group, (rows, uv) in out.items():
+            unique, inverse = np.unique(rows, return_inverse=True)
+            merged = np.array([np.median(uv[inverse == k], axis=0) for k in range(len(unique))]).reshape(-1, 2)
+            out[group] = (unique, merged)
     return out
 
 
@@ -605,7 +621,7 @@ def _rig_bundle_adjustment(devices, ego: dict, recon: _Reconstruction, S_vio_sfm
                                                            uv.reshape(-1, 2), frame_rows.astype(np.int64)))
         S_init[d] = Similarity.identity() if d == first else S_w_sfm @ S_vio_sfm[d].inverse()
     solution = bundle_adjust_rig(S_w_sfm.apply(recon.points3D), exo_init, exo_obs, dev_obs, S_init,
-                                 gate_px=config.ego_refine_gate_px)
+                                 gate_px=config.ego_refine_gate_px, gravity_metric=config.ba_gravity_metric_vio)
     T_cam_world = {n: solution.T_cam_world[image_group(n)] for n in recon.T_cam_world
                    if image_group(n) in solution.T_cam_world}
     new = dataclasses.replace(recon, T_cam_world=T_cam_world, points3D=solution.points)

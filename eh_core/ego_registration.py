@@ -46,6 +46,7 @@ class LocalizationConfig:
 
     max_num_features: int = 8192  # SIFT per frame (COLMAP default)
     first_octave: int = -1  # upsample once (COLMAP default; needed on 256 px frames)
+    peak_threshold: float = 0.02 / 3  # SIFT DoG peak threshold (COLMAP default)
     num_threads: int = 2  # the project's shared 2-core machines
     ratio: float = 0.8  # Lowe's ratio test (COLMAP's matcher default max_ratio 0.8)
     max_error_px: float = 6.0  # PnP RANSAC gate at 256 px (COLMAP's 12 px is for ~1-3 Mpx photos)
@@ -190,6 +191,7 @@ def extract_frame_features(images: Mapping[str, Path], lens: Mapping[str, tuple]
     options.num_threads = config.num_threads
     options.sift.max_num_features = config.max_num_features
     options.sift.first_octave = config.first_octave
+    options.sift.peak_threshold = config.peak_threshold
     groups: dict[str, list[str]] = {}
     for name in sorted(images):
         groups.setdefault(image_group(name), []).append(name)
@@ -323,6 +325,20 @@ def _params_from_similarity(S) -> np.ndarray:
     from scipy.spatial.transform import Rotation
 
     return np.r_[np.log(S.scale), Rotation.from_matrix(S.R).as_rotvec(), S.t]
+
+
+def _yaw_translation_from_params(x: np.ndarray):
+    """(4,) ``[yaw, tx, ty, tz]`` -> Similarity of scale 1 rotating about z (gravity)."""
+    from scipy.spatial.transform import Rotation
+
+    from eh_core.alignment import Similarity
+
+    return Similarity(1.0, Rotation.from_euler("z", x[0]).as_matrix(), np.asarray(x[1:4], dtype=float))
+
+
+def _params_from_yaw_translation(S) -> np.ndarray:
+    """Nearest ``[yaw, tx, ty, tz]`` of a similarity (its rotation's heading; tilt and scale dropped)."""
+    return np.r_[np.arctan2(S.R[1, 0] - S.R[0, 1], S.R[0, 0] + S.R[1, 1]), S.t]
 
 
 def _lens_model(lens: tuple):
@@ -472,7 +488,7 @@ class RigSolution:
 
 def bundle_adjust_rig(points: np.ndarray, exo_init: Mapping[str, np.ndarray], exo: Mapping[str, Observations],
                       devices: Mapping[str, tuple], S_init: Mapping[str, object], *, loss_scale_px: float = 1.5,
-                      gate_px: float = 4.0, max_nfev: int = 30) -> RigSolution:
+                      gate_px: float = 4.0, max_nfev: int = 30, gravity_metric: bool = False) -> RigSolution:
     """One robust bundle adjustment of everything: static exo cameras (one pose each, all their
     frames' observations pooled), the 3D points, and each device's VIO world (a 7-DoF similarity;
     the first device's is held at identity: it defines the world, metric from VIO). Ego frames
@@ -483,6 +499,9 @@ def bundle_adjust_rig(points: np.ndarray, exo_init: Mapping[str, np.ndarray], ex
     ``devices``: device -> (T_vio_cam (T, 4, 4), Observations with one lens per frame);
     ``S_init``: device -> initial S_world_vio. Intrinsics fixed. Observations further than
     ``gate_px`` from their projection after a first fit are dropped and the fit repeated.
+    ``gravity_metric``: every VIO world is gravity-aligned (z up) and metric, as Aria's are, so a
+    device's S_world_vio is a rotation about z plus a translation (4 DoF, scale 1) instead of a
+    free similarity: then every device, not only the first, pins the tilt and scale of the model.
 
     Written with scipy ``least_squares`` (sparse Jacobian by finite differences) rather than
     pycolmap's bundle adjuster: pycolmap has no parameter block for "a VIO trajectory under an
@@ -502,7 +521,10 @@ def bundle_adjust_rig(points: np.ndarray, exo_init: Mapping[str, np.ndarray], ex
     n_points = len(points)
     off_cam = 0
     off_dev = 6 * len(cams)
-    off_pts = off_dev + 7 * len(free_devs)
+    dof = 4 if gravity_metric else 7
+    to_params = _params_from_yaw_translation if gravity_metric else _params_from_similarity
+    from_params = _yaw_translation_from_params if gravity_metric else _similarity_from_params
+    off_pts = off_dev + dof * len(free_devs)
 
     exo_lens = {c: _lens_model(exo[c].lens) for c in cams}
     dev_blocks = {}  # device -> list of (lens model, observation indices)
@@ -522,7 +544,7 @@ def bundle_adjust_rig(points: np.ndarray, exo_init: Mapping[str, np.ndarray], ex
             x[off_cam + 6 * i:off_cam + 6 * i + 3] = Rotation.from_matrix(exo_init[c][:3, :3]).as_rotvec()
             x[off_cam + 6 * i + 3:off_cam + 6 * i + 6] = exo_init[c][:3, 3]
         for i, d in enumerate(free_devs):
-            x[off_dev + 7 * i:off_dev + 7 * i + 7] = _params_from_similarity(S_init[d])
+            x[off_dev + dof * i:off_dev + dof * i + dof] = to_params(S_init[d])
         x[off_pts:] = np.asarray(points, dtype=np.float64).ravel()
         return x
 
@@ -536,7 +558,7 @@ def bundle_adjust_rig(points: np.ndarray, exo_init: Mapping[str, np.ndarray], ex
             poses[c] = T
         sims = {devs[0]: S_init[devs[0]]}
         for i, d in enumerate(free_devs):
-            sims[d] = _similarity_from_params(x[off_dev + 7 * i:off_dev + 7 * i + 7])
+            sims[d] = from_params(x[off_dev + dof * i:off_dev + dof * i + dof])
         return X, poses, sims
 
     # Residual layout: exo cameras in order, then devices; 2 rows per observation.
@@ -579,7 +601,7 @@ def bundle_adjust_rig(points: np.ndarray, exo_init: Mapping[str, np.ndarray], ex
         n = len(o.uv)
         cols = point_cols(o.point_rows)
         if j > 0:
-            cols = np.c_[np.tile(off_dev + 7 * (j - 1) + np.arange(7), (n, 1)), cols]
+            cols = np.c_[np.tile(off_dev + dof * (j - 1) + np.arange(dof), (n, 1)), cols]
         block(starts[len(cams) + j], n, cols)
     sparsity_full = coo_matrix((np.ones(sum(len(r) for r in r_idx), np.int8), (np.concatenate(r_idx),
                                np.concatenate(c_idx))), shape=(2 * starts[-1], off_pts + 3 * n_points)).tocsr()

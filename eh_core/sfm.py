@@ -52,12 +52,17 @@ class SfmError(RuntimeError):
 class SfmConfig:
     """Settings of :func:`run_sfm`. Defaults are COLMAP's own unless the comment says otherwise."""
 
-    num_threads: int = 2
-    """CPU threads for extraction, matching and mapping (2: the project's shared CI machines)."""
+    num_threads: int = 1
+    """CPU threads of extraction, matching and mapping. 1: deterministic. With 2, the images'
+    database ids follow the extraction threads' finishing order, verification RANSAC runs in
+    varying pair order and the mapper is not deterministic: the same images gave poses up to
+    0.024 (SfM units) apart, 1156-1158 points (docs/camera-poses.md, "Determinism")."""
     max_num_features: int = 8192
     """SIFT features kept per image (COLMAP default 8192)."""
     first_octave: int = -1
     """SIFT first octave; -1 upsamples the image once (COLMAP default; needed on ~1000 px photos)."""
+    peak_threshold: float = 0.02 / 3
+    """SIFT DoG peak threshold (COLMAP default 0.02 / octave_resolution); lower keeps weaker blobs."""
     max_image_size: int = 3200
     """Images are downscaled to this longest side for SIFT (COLMAP default 3200)."""
     matcher: str = "exhaustive"
@@ -66,6 +71,8 @@ class SfmConfig:
     """Neighbours matched per image by the sequential matcher (COLMAP default 10)."""
     default_camera_model: str = "SIMPLE_RADIAL"
     """Model of cameras with unknown intrinsics (COLMAP default)."""
+    guided_matching: bool = False
+    """Re-match each verified pair under its two-view geometry (COLMAP default off)."""
     min_num_matches: int = 15
     """Verified matches for an image pair to enter the mapper (COLMAP default 15)."""
     seed: int = 0
@@ -263,6 +270,8 @@ def _check_config(config: SfmConfig) -> None:
         raise SfmError(f"SfmConfig.default_camera_model {config.default_camera_model!r}: unknown")
     if config.num_threads < 1:
         raise SfmError(f"SfmConfig.num_threads must be >= 1, got {config.num_threads}")
+    if not config.peak_threshold > 0:
+        raise SfmError(f"SfmConfig.peak_threshold must be > 0, got {config.peak_threshold}")
 
 
 def _check_cameras(cameras: Mapping[str, CameraSpec], groups: dict[str, list[str]]) -> dict:
@@ -318,6 +327,7 @@ def _extract(database: Path, stage: Path, groups, known, config: SfmConfig) -> d
     options.max_image_size = config.max_image_size
     options.sift.max_num_features = config.max_num_features
     options.sift.first_octave = config.first_octave
+    options.sift.peak_threshold = config.peak_threshold
     camera_ids = {}
     for group, names in groups.items():
         reader = pycolmap.ImageReaderOptions()
@@ -362,13 +372,18 @@ def _extract(database: Path, stage: Path, groups, known, config: SfmConfig) -> d
 def _match(database: Path, config: SfmConfig) -> None:
     options = pycolmap.FeatureMatchingOptions()
     options.num_threads = config.num_threads
+    options.guided_matching = config.guided_matching
+    verification = pycolmap.TwoViewGeometryOptions()
+    verification.ransac.random_seed = config.seed  # COLMAP's default -1 leaves it unseeded
     if config.matcher == "exhaustive":
-        pycolmap.match_exhaustive(database, matching_options=options, device=pycolmap.Device.cpu)
+        pycolmap.match_exhaustive(database, matching_options=options, verification_options=verification,
+                                  device=pycolmap.Device.cpu)
     elif config.matcher == "sequential":
         pairing = pycolmap.SequentialPairingOptions()
         pairing.overlap = config.sequential_overlap
         pycolmap.match_sequential(
-            database, matching_options=options, pairing_options=pairing, device=pycolmap.Device.cpu
+            database, matching_options=options, pairing_options=pairing, verification_options=verification,
+            device=pycolmap.Device.cpu,
         )
     else:  # _check_config refused anything else
         raise AssertionError(config.matcher)
@@ -378,6 +393,7 @@ def _map(database, stage, work_dir, camera_ids, known, refine_intrinsics, config
     options = pycolmap.IncrementalPipelineOptions()
     options.num_threads = config.num_threads
     options.random_seed = config.seed
+    options.mapper.random_seed = config.seed
     options.min_num_matches = config.min_num_matches
     fixed = {camera_ids[g] for g in known} if not refine_intrinsics else set()
     options.constant_cameras = fixed

@@ -19,6 +19,8 @@ from eh_core.ego_registration import (
     FrameFeatures,
     LocalizationConfig,
     ModelDescriptors,
+    Observations,
+    bundle_adjust_rig,
     localize_frame,
     match_to_model,
     refine_device_alignment,
@@ -138,13 +140,13 @@ def solved():
         settings = dataclasses.replace(CameraPosesSettings(), source="sfm", work_dir=str(folder / "work"),
                                        exo_frames_per_camera=2, min_registered_frames=6)
         poses, report = solve_camera_poses_with_report(clip, settings)
-        yield clip, poses, report, evaluate_camera_poses(poses, clip)
+        yield clip, poses, report, evaluate_camera_poses(poses, clip), folder / "work" / "model"
     finally:
         shutil.rmtree(folder, ignore_errors=True)
 
 
 def test_every_rgb_frame_is_localized_and_ego_poses_meet_the_bar(solved):
-    clip, poses, report, scores = solved
+    clip, poses, report, scores, _ = solved
     assert report.registered_exo == report.exo_cameras
     for device, frames in report.ego_images.items():
         assert len(frames) == 12 and len(report.registered_ego[device]) >= 6, (device, report.registered_ego)
@@ -163,3 +165,87 @@ def test_every_rgb_frame_is_localized_and_ego_poses_meet_the_bar(solved):
     assert scores["ground_height_error_m"] < 0.03, scores
     assert report.head_check_passed and 1.2 < report.head_height_median_m < 1.8, report.head_check_message
     assert scores["camera_position_error_m_median"] < 0.06, scores
+
+
+# --------------------------------------------------------------------------- rig bundle adjustment
+def _rig_scene(seed=0, noise_px=0.3):
+    """3 static cameras and 2 walking devices (15 frames each) around a cloud of points. World =
+    device 1's VIO; device 2's VIO world is turned about z (gravity) and shifted, as Aria's are."""
+    rng = np.random.default_rng(seed)
+    camera, lens = _rgb_lens()
+    points = rng.uniform([-4, -4, 0], [4, 4, 2.5], (600, 3))
+    target = np.array([0.0, 0.0, 1.0])
+    exo = {f"cam{k + 1:02d}": _look_at(np.array([6 * np.cos(a), 6 * np.sin(a), 2.0]), target)
+           for k, a in enumerate((0.3, 2.4, 4.4))}
+    S_true = {"aria01": Similarity.identity(),
+              "aria02": Similarity(1.0, Rotation.from_euler("z", 40, degrees=True).as_matrix(), np.array([1.5, -0.7, 0.3]))}
+
+    def observe(T_cam_world):
+        X_cam = (T_cam_world @ np.c_[points, np.ones(len(points))].T).T[:, :3]
+        uv = camera.project(X_cam)
+        rows = np.flatnonzero(camera.is_in_image(uv) & np.all(np.isfinite(uv), axis=1))
+        return rows, uv[rows] + rng.normal(0, noise_px, (rows.size, 2)) + 0.5  # project -> COLMAP pixels
+
+    exo_obs = {c: Observations(lens, *observe(T)) for c, T in exo.items()}
+    devices = {}
+    for j, d in enumerate(S_true):
+        T_vio_cam, rows, uv, frame_rows = [], [], [], []
+        for k in range(15):
+            a = 2 * np.pi * k / 15 + j
+            centre = np.array([2.0 * np.cos(a), 2.0 * np.sin(a), 1.6])
+            T_cam_world = _look_at(centre, centre + [np.cos(a + 2.0), np.sin(a + 2.0), -0.1])
+            T_vio_cam.append(invert_rigid(S_true[d].inverse().apply_to_poses(T_cam_world[None])[0]))
+            r, p = observe(T_cam_world)
+            rows.append(r), uv.append(p), frame_rows.append(np.full(r.size, k))
+        devices[d] = (np.array(T_vio_cam),
+                      Observations([lens] * 15, np.concatenate(rows), np.concatenate(uv), np.concatenate(frame_rows)))
+    return points, exo, exo_obs, devices, S_true
+
+
+def test_rig_bundle_adjustment_with_gravity_aligned_metric_vio():
+    """``gravity_metric``: device 2's VIO world enters by a yaw and a translation only (scale 1,
+    z kept), and the solve recovers the scene from a start off by 0.3 deg tilt, 0.4 % scale and cm."""
+    points, exo, exo_obs, devices, S_true = _rig_scene()
+    rng = np.random.default_rng(1)
+    exo_init = {}
+    for c, T in exo.items():  # start 0.2 deg / 3 cm off
+        T = T.copy()
+        T[:3, :3] = Rotation.from_rotvec(np.deg2rad(0.2) * Rotation.random(random_state=rng).as_rotvec() / np.pi).as_matrix() @ T[:3, :3]
+        T[:3, 3] += rng.normal(0, 0.03, 3)
+        exo_init[c] = T
+    tilt = Rotation.from_euler("x", 0.3, degrees=True).as_matrix()
+    S_init = {"aria01": Similarity.identity(),
+              "aria02": Similarity(1.004, tilt @ S_true["aria02"].R, S_true["aria02"].t + 0.02)}
+    solution = bundle_adjust_rig(points + rng.normal(0, 0.02, points.shape), exo_init, exo_obs, devices, S_init,
+                                 gravity_metric=True)
+    S = solution.S_world_vio["aria02"]
+    assert S.scale == 1.0  # metric VIO: no scale parameter
+    np.testing.assert_allclose(S.R[2], [0.0, 0.0, 1.0], atol=1e-12)  # a rotation about z only
+    # 0.3 px noise, ~7400 ego and ~1800 exo observations; seeds 0-2 gave S within 0.006 deg /
+    # 0.3 mm and exo cameras within 0.045 deg / 6 mm (256 px lenses 6 m away): bars ~3x above.
+    assert rotation_error_deg(S.R, S_true["aria02"].R) < 0.02
+    assert np.linalg.norm(S.t - S_true["aria02"].t) < 1e-3
+    for c, T in exo.items():
+        assert rotation_error_deg(solution.T_cam_world[c][:3, :3], T[:3, :3]) < 0.12, c
+        assert np.linalg.norm(invert_rigid(solution.T_cam_world[c])[:3, 3] - invert_rigid(T)[:3, 3]) < 0.015, c
+    assert solution.rms_px["exo"] < 0.6 and solution.rms_px["ego"] < 0.6  # ~0.3 px * sqrt(2)
+
+
+def test_merged_exo_observations_are_one_per_camera_and_point(solved):
+    """``ba_merge_exo_frames``: a static camera's frames see the static scene in the same pixels;
+    merged, each (camera, point) is one observation, the median of its frames' keypoints."""
+    import pycolmap
+
+    from eh_core.camera_poses import _observations
+
+    model_dir = solved[-1]
+    point_ids = np.array(sorted(pycolmap.Reconstruction(str(model_dir)).points3D), dtype=np.int64)
+    pooled = _observations(model_dir, point_ids)
+    merged = _observations(model_dir, point_ids, merge_frames=True)
+    assert sorted(merged) == sorted(pooled) and pooled
+    for group, (rows, uv) in pooled.items():
+        m_rows, m_uv = merged[group]
+        assert np.array_equal(m_rows, np.unique(rows))  # one per point, every point kept
+        assert len(m_rows) < len(rows)  # 2 frames per camera in this clip: the static points repeat
+        for k in (0, len(m_rows) // 2, len(m_rows) - 1):
+            np.testing.assert_array_equal(m_uv[k], np.median(uv[rows == m_rows[k]], axis=0))

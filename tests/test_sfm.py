@@ -1,8 +1,9 @@
 """pycolmap SfM on the real Sacre Coeur photos: registration, reprojection, fixed intrinsics, errors.
 
-SfM runs twice per session (module fixtures): the 10 photos with unknown intrinsics (~14 s of
-CPU on 2 threads), then 4 of them with the intrinsics of the first run given and held fixed,
-plus an unrelated COCO photo that cannot register (~6 s).
+SfM runs three times per session (module fixtures): the 10 photos with unknown intrinsics (~14 s
+of CPU), again to check that a second run is bit-identical (deterministic mapping, ~14 s), then 4
+of them with the intrinsics of the first run given and held fixed, plus an unrelated COCO photo
+that cannot register (~6 s).
 """
 
 from __future__ import annotations
@@ -38,6 +39,11 @@ def sacre_coeur(realdata) -> Path:
 @pytest.fixture(scope="module")
 def full_run(sacre_coeur, tmp_path_factory):
     return run_sfm(sacre_coeur, None, tmp_path_factory.mktemp("sfm_full"), config=CONFIG)
+
+
+@pytest.fixture(scope="module")
+def second_full_run(sacre_coeur, tmp_path_factory):
+    return run_sfm(sacre_coeur, None, tmp_path_factory.mktemp("sfm_full_again"), config=CONFIG)
 
 
 @pytest.fixture(scope="module")
@@ -112,6 +118,18 @@ def test_rotations_and_quaternions_are_consistent(full_run):
         assert w >= 0 and np.isclose(w * w + x * x + y * y + z * z, 1.0)
 
 
+def test_a_second_run_gives_the_same_reconstruction(full_run, second_full_run):
+    """Seeded two-view RANSAC and one thread (SfmConfig.num_threads): the same images give the
+    same model, to the bit. With 2 threads the exo poses of a sample clip moved by up to 0.024
+    (SfM units) between runs (docs/camera-poses.md)."""
+    assert sorted(second_full_run.images) == sorted(full_run.images)
+    for name, image in full_run.images.items():
+        np.testing.assert_array_equal(second_full_run.images[name].T_cam_world, image.T_cam_world)
+    np.testing.assert_array_equal(second_full_run.points3D, full_run.points3D)
+    for group, camera in full_run.cameras.items():  # refined intrinsics too
+        np.testing.assert_array_equal(second_full_run.cameras[group].params, camera.params)
+
+
 def test_known_intrinsics_stay_fixed_and_unregistrable_photo_is_named(fixed_run, full_run):
     error, cameras = fixed_run
     assert FOREIGN in str(error) and "could not register" in str(error)
@@ -156,6 +174,10 @@ def test_bad_camera_input_is_refused_before_any_work(sacre_coeur, tmp_path):
         run_sfm({"../escape.jpg": image}, None, tmp_path, config=CONFIG)
     with pytest.raises(SfmError, match="matcher"):
         run_sfm(images, None, tmp_path, config=SfmConfig(matcher="vocab_tree"))
+    with pytest.raises(SfmError, match="num_threads must be >= 1"):
+        run_sfm(images, None, tmp_path, config=SfmConfig(num_threads=0))
+    with pytest.raises(SfmError, match="peak_threshold must be > 0"):
+        run_sfm(images, None, tmp_path, config=SfmConfig(peak_threshold=0.0))
     with pytest.raises(SfmError, match="does not exist"):
         run_sfm({"cam01/x.jpg": tmp_path / "missing.jpg"}, None, tmp_path, config=CONFIG)
     (tmp_path / "empty").mkdir()

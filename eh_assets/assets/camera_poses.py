@@ -42,7 +42,10 @@ class CameraPosesConfig(dg.Config):
     sfm_max_image_size: int = Field(3200, description="longest side for SIFT (COLMAP default)")
     sfm_first_octave: int = Field(-1, description="SIFT first octave (COLMAP default)")
     sfm_matcher: str = Field("exhaustive", description="exhaustive | sequential (COLMAP default exhaustive)")
-    sfm_num_threads: int = Field(2, description="CPU threads (this project's 2-core machines)")
+    sfm_num_threads: int = Field(1, description="CPU threads of SfM: SIFT, matching, mapping (this project: 1 is "
+                                 "deterministic; 2 moved exo poses by cm between runs)")
+    localization_num_threads: int = Field(2, description="CPU threads of the RGB frames' SIFT (this project's "
+                                          "2-core machines; deterministic)")
     ransac_iterations: int = Field(500, description="official EgoHumans procrustes_alignment")
     ransac_sample_size: int = Field(3, description="timestamps per sample, official EgoHumans code")
     ransac_inlier_mse: float = Field(1e-3, description="per-coordinate MSE gate (m^2, SfM mapped onto VIO), "
@@ -60,6 +63,10 @@ class CameraPosesConfig(dg.Config):
                                       "VIO->SfM fit of each device (this project)")
     rig_bundle_adjustment: bool = Field(True, description="localized: one BA of exo poses, points and every "
                                         "device's VIO similarity (this project: exo 3.1 -> 2.2 cm)")
+    ba_gravity_metric_vio: bool = Field(False, description="rig BA: each device's VIO world enters by yaw + "
+                                        "translation only (Aria VIO is z up and metric; docs/camera-poses.md)")
+    ba_merge_exo_frames: bool = Field(False, description="rig BA: one observation per (exo camera, point), the "
+                                      "median of its frames (docs/camera-poses.md)")
     ground_max_below_fraction: float = Field(0.02, description="the ground supports the scene: planes with more "
                                              "than this fraction of the points more than ground_threshold_m below "
                                              "them are rejected (this project: SfM outliers are 0.2-0.8% below the "
