@@ -96,21 +96,28 @@ def annotated_view(image: np.ndarray, camera: PosedCamera | None = None, cylinde
     return encode_png(canvas, max_width)
 
 
+def thumbnail_view_image(manifest, view: str | None = None, frame: int | None = None) -> tuple[np.ndarray, str, int]:
+    """The (H, W, 3) BGR image a thumbnail is drawn on, with its view and frame (default: the first
+    exo camera at the middle frame). Raises ValueError naming the image when it cannot be read."""
+    from pathlib import Path
+
+    views = [str(v) for v in manifest.view]
+    view = view or (manifest.exo_cameras[0] if manifest.exo_cameras else views[0])
+    frame = int(frame if frame is not None else manifest.frames[len(manifest.frames) // 2])
+    path = Path(manifest.root) / str(manifest.image_dir[views.index(view)]) / f"{frame:05d}.jpg"
+    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if image is None:
+        raise ValueError(f"{path}: cannot be read as an image for the thumbnail")
+    return image, view, frame
+
+
 def boxes_thumbnail(manifest, poses, cylinders, boxes, view: str | None = None,
                     frame: int | None = None, max_width: int = 384) -> tuple[bytes, str, int]:
     """PNG of one view and frame (default: the first exo camera at the middle frame) with the
     cylinders (thin) and boxes (thick; dashed = unrefined proposal) of that frame drawn.
     Returns (png, view, frame). Raises ValueError naming the image when it cannot be read."""
-    from pathlib import Path
-
-    views = list(manifest.view)
-    view = view or (manifest.exo_cameras[0] if manifest.exo_cameras else str(views[0]))
-    frame = int(frame if frame is not None else manifest.frames[len(manifest.frames) // 2])
-    row = views.index(view)
-    path = Path(manifest.root) / str(manifest.image_dir[row]) / f"{frame:05d}.jpg"
-    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if image is None:
-        raise ValueError(f"{path}: cannot be read as an image for the thumbnail")
+    image, view, frame = thumbnail_view_image(manifest, view, frame)
+    row = [str(v) for v in manifest.view].index(view)
     camera = poses.posed_camera(view, frame)
     device = str(manifest.device[row])
     cyl_rows = [i for i in cylinders.at_frame(frame) if cylinders.device[i] != device]

@@ -184,19 +184,9 @@ def meshes_thumbnail(manifest, camera_poses, meshes: Meshes, body: BodyModel, vi
     fitted mesh of every person valid there drawn over the image, in the person's colour
     (``eh_core.drawing.draw_meshes``). Returns (png, view, frame); ValueError naming an image
     that cannot be read."""
-    from pathlib import Path
+    from eh_core.drawing import draw_meshes, encode_png, thumbnail_view_image
 
-    import cv2
-
-    from eh_core.drawing import draw_meshes, encode_png
-
-    views = [str(v) for v in manifest.view]
-    view = view or (manifest.exo_cameras[0] if manifest.exo_cameras else views[0])
-    frame = int(frame if frame is not None else manifest.frames[len(manifest.frames) // 2])
-    path = Path(manifest.root) / str(manifest.image_dir[views.index(view)]) / f"{frame:05d}.jpg"
-    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if image is None:
-        raise ValueError(f"{path}: cannot be read as an image for the thumbnail")
+    image, view, frame = thumbnail_view_image(manifest, view, frame)
     drawn = []
     for person in meshes.persons():
         hit = np.flatnonzero((meshes.person == person) & (meshes.frame == frame) & meshes.valid)

@@ -317,17 +317,9 @@ def skeleton_thumbnail(manifest: ClipManifest, poses2d: Poses2D, view: str | Non
                        frame: int | None = None, max_width: int = 384) -> tuple[bytes, str, int]:
     """PNG of one view and frame (default: first exo camera, middle frame) with the confident
     keypoints of the kept person-views drawn in the person's colour. Returns (png, view, frame)."""
-    from pathlib import Path
+    from eh_core.drawing import draw_box, encode_png, person_colour, thumbnail_view_image
 
-    from eh_core.drawing import draw_box, encode_png, person_colour
-
-    views = [str(v) for v in manifest.view]
-    view = view or (manifest.exo_cameras[0] if manifest.exo_cameras else views[0])
-    frame = int(frame if frame is not None else manifest.frames[len(manifest.frames) // 2])
-    path = Path(manifest.root) / str(manifest.image_dir[views.index(view)]) / f"{frame:05d}.jpg"
-    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if image is None:
-        raise ValueError(f"{path}: cannot be read as an image for the thumbnail")
+    image, view, frame = thumbnail_view_image(manifest, view, frame)
     for i in np.flatnonzero((poses2d.view == view) & (poses2d.frame == frame)):
         colour = person_colour(int(poses2d.person[i]))
         draw_box(image, poses2d.box[i], colour, label=str(int(poses2d.person[i])), thickness=1,
