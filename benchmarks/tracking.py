@@ -15,7 +15,10 @@ The 3D cost's weight and distance scale are chosen on the train clip (seed 100) 
 SimpleBaseline, over a 3 x 3 grid, and used for both 3D trackers (``--no-tune``: keep
 ``EgoTrackingConfig``'s). A second table repeats the comparison without a box motion model
 (``StaticBox``) for every tracker: SORT's constant-velocity KF-2D was made for static cameras, and
-under head turns its posterior lags the detections.
+under head turns its posterior lags the detections. Three more tables vary the 3D trackers' box
+prediction (``ByteTrackConfig.reanchor_on_root`` / ``rotation_compensation``): the KF-2D alone
+(before the ego-motion-aware prediction), with rotation compensation only, and with
+re-anchoring only (the main table has both, the default).
 
 EgoFormer: a ``tiny_config`` model trained (``--epochs``) on the annotations of one train clip
 (seed 100), made by the pipeline's own assets (clip_manifest -> cylinders -> boxes_2d -> poses_2d ->
@@ -160,7 +163,7 @@ def main() -> None:
     parser.add_argument("--no-tune", action="store_true",
                         help="keep EgoTrackingConfig's w3d / distance scale instead of choosing them on the train clip")
     parser.add_argument("--no-ablation", action="store_true",
-                        help="skip the second table: no box motion model (StaticBox) for every tracker")
+                        help="skip the ablation tables (no box motion model; the 3D trackers' box prediction)")
     parser.add_argument("--json", type=Path, help="also write the rows here")
     args = parser.parse_args()
     args.root.mkdir(parents=True, exist_ok=True)
@@ -198,6 +201,13 @@ def main() -> None:
                                      bytetrack=dataclasses.replace(config.bytetrack, motion="static"))
         print("\nAblation: no box motion model (StaticBox) for every tracker, otherwise the same:")
         run_table(tests, trackers, estimators, static)
+        for title, reanchor, rotate in (("KF-2D alone (before issue 9's follow-up)", False, False),
+                                        ("rotation compensation only", False, True),
+                                        ("re-anchoring on the root only", True, False)):
+            print(f"\nAblation, box prediction of the 3D trackers: {title}:")
+            variant = dataclasses.replace(config, bytetrack=dataclasses.replace(
+                config.bytetrack, reanchor_on_root=reanchor, rotation_compensation=rotate))
+            run_table(tests, trackers[2:], estimators, variant)
     by = {r["tracker"]: r for r in rows}
     base = by["bytetrack"]
     print("\nAgainst ByteTrack (goal: IDF1 +10 points, identity switches halved):")

@@ -1,6 +1,7 @@
 """Multi-object trackers (Stage 3): SORT and ByteTrack on 2D boxes, and the generic ByteTrack
 core with an optional 3D root term that the 3D-aware trackers (SimpleBaseline, EgoFormer) feed;
-ego-view tracking and its Table-1 evaluation (``ego``), root estimators (``roots``)."""
+ego-view tracking and its Table-1 evaluation (``ego``), root estimators (``roots``), box
+prediction that follows the ego camera's motion (``ego_motion``)."""
 
 from eh_core.tracking.association import association_cost, linear_assignment
 from eh_core.tracking.bytetrack import ByteTrackConfig, ByteTracker
@@ -14,6 +15,7 @@ from eh_core.tracking.ego import (
     track_clip,
     track_ego_view,
 )
+from eh_core.tracking.ego_motion import follow_camera, project_roots, record_anchors, rotate_pixels
 from eh_core.tracking.kalman import (
     BoxKalmanFilter,
     PointKalmanFilter,
@@ -62,10 +64,14 @@ __all__ = [
     "benchmark_markdown",
     "ego_frames",
     "evaluate_ego_tracks",
+    "follow_camera",
     "linear_assignment",
     "ltwh_to_usr",
     "make_tracker",
+    "project_roots",
+    "record_anchors",
     "roots_camera_to_world",
+    "rotate_pixels",
     "sequence_length_and_rate",
     "track_clip",
     "track_ego_view",

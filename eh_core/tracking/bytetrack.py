@@ -22,6 +22,11 @@ each track also runs a KF-3D over its world root, and every stage's cost becomes
 farther apart than ``gate_max_distance_m`` rejected. With ``w3d = 0`` or no roots this is
 ByteTrack exactly, except for the motion model: the issue's KF-2D is SORT's
 ``[u, v, s, r, du, dv, ds]`` filter, where ByteTrack's code uses an ``[x, y, a, h]`` one.
+
+Given each frame's ``camera`` (the ego view's posed camera), step 1's predictions also follow
+the camera's own motion (:mod:`eh_core.tracking.ego_motion`): a track with a KF-3D root is
+re-anchored at the projection of its predicted root into this frame's camera; without a camera
+nothing changes.
 """
 
 from __future__ import annotations
@@ -32,7 +37,9 @@ import math
 import numpy as np
 
 from eh_core.metrics.boxes import box_iou_ltwh
+from eh_core.cameras import PosedCamera
 from eh_core.tracking.association import association_cost, linear_assignment
+from eh_core.tracking.ego_motion import follow_camera, record_anchors
 from eh_core.tracking.track import FrameTracks, RootFilterConfig, Track, TrackState, check_detections
 
 
@@ -81,6 +88,20 @@ class ByteTrackConfig:
     does not move 2 m between frames, while occluded people at the same pixels can be 2 m apart."""
     root_filter: RootFilterConfig = dataclasses.field(default_factory=RootFilterConfig)
     """KF-3D settings of the roots."""
+    reanchor_on_root: bool = True
+    """With a ``camera`` given to :meth:`ByteTracker.update`: each frame a track with a KF-3D root
+    is predicted at its root's projection in that camera (:func:`ego_motion.follow_camera`) instead
+    of by the KF-2D's image velocity, which lags a turning head. Project setting (issue 9)."""
+    rotation_compensation: bool = True
+    """With a ``camera``: tracks not re-anchored (no root yet, or it projects off the image) are
+    moved by the camera's rotation since the last frame (BoT-SORT's camera-motion compensation,
+    from the known poses). Project setting, chosen on the benchmark's train clip: with it
+    SimpleBaseline's MOTA 84.1 vs 83.3, IDF1 the same (docs/tracking.md)."""
+    ego_motion_std_px: float = 10.0
+    """Uncertainty (pixels) of a centre moved with the camera, added to the KF-2D's centre
+    variance, so the update follows the detection rather than the moved prediction (whose root
+    errs by ~0.3 m: ~10 px at 4 m in a 256 px Aria RGB image). Project setting, chosen on the
+    benchmark's train clip; 3, 10 and 30 px measured the same there."""
 
 
 class ByteTracker:
@@ -97,10 +118,19 @@ class ByteTracker:
         self.tracks: list[Track] = []  # tracked (confirmed or not) and lost; removed ones are dropped
         self.frame = 0
         self._next_id = 1
+        self._camera: PosedCamera | None = None  # the camera of the previous frame (ego motion)
 
-    def update(self, boxes_ltwh: np.ndarray, scores: np.ndarray, roots_world: np.ndarray | None = None) -> FrameTracks:
+    def update(
+        self,
+        boxes_ltwh: np.ndarray,
+        scores: np.ndarray,
+        roots_world: np.ndarray | None = None,
+        camera: PosedCamera | None = None,
+    ) -> FrameTracks:
         """One frame's detections: boxes (N, 4) ``ltwh``, scores (N,), optional roots (N, 3)
-        (world, metres; NaN rows unknown) -> the confirmed tracks, each with its current box."""
+        (world, metres; NaN rows unknown) -> the confirmed tracks, each with its current box.
+        ``camera``: this frame's posed camera (ego view); with it the predicted boxes follow the
+        camera's motion (``reanchor_on_root``, ``rotation_compensation``); None: plain ByteTrack."""
         c = self.config
         boxes, scores, roots = check_detections(boxes_ltwh, scores, roots_world)
         self.frame += 1
@@ -111,14 +141,21 @@ class ByteTracker:
         pool = [t for t in self.tracks if t.activated or t.state is TrackState.LOST]
         for t in pool:
             t.predict(freeze_scale=t.state is not TrackState.TRACKED)
+        if camera is not None:
+            # unconfirmed tracks are not predicted (ByteTrack), but their last box moves with the camera too
+            follow_camera(pool + unconfirmed, camera, self._camera,
+                          reanchor=c.reanchor_on_root, rotate=c.rotation_compensation,
+                          centre_std_px=c.ego_motion_std_px)
 
         # Stage 1: confirmed + lost tracks vs high detections (fused score).
         matches, left_tracks, left_high = self._match(pool, boxes, scores, roots, high, c.match_thresh, c.fuse_score)
+        matched = [pool[i] for i, _ in matches]  # tracks whose box was set from this frame's detections
         for i, j in matches:
             self._update(pool[i], boxes, scores, roots, j)
         # Stage 2: still-tracked leftovers vs low detections (IoU only).
         remaining = [pool[i] for i in left_tracks if pool[i].state is TrackState.TRACKED]
         matches, left_tracks, _ = self._match(remaining, boxes, scores, roots, low, c.second_match_thresh, False)
+        matched += [remaining[i] for i, _ in matches]
         for i, j in matches:
             self._update(remaining[i], boxes, scores, roots, j)
         for i in left_tracks:
@@ -127,6 +164,7 @@ class ByteTracker:
         matches, left_unconfirmed, left_high = self._match(
             unconfirmed, boxes, scores, roots, left_high, c.unconfirmed_match_thresh, c.fuse_score
         )
+        matched += [unconfirmed[i] for i, _ in matches]
         for i, j in matches:
             self._update(unconfirmed[i], boxes, scores, roots, j)
         for i in left_unconfirmed:
@@ -143,6 +181,10 @@ class ByteTracker:
             track.activated = self.frame == 1
             self._next_id += 1
             self.tracks.append(track)
+            matched.append(track)
+        if camera is not None:
+            record_anchors(matched, camera)
+            self._camera = camera
         # Deaths.
         for t in self.tracks:
             if t.state is TrackState.LOST and self.frame - t.last_frame > self.max_time_lost:

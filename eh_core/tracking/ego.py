@@ -198,6 +198,8 @@ def track_ego_view(
     mapped through the frame's camera to the world). ``fps``: frame rate (ByteTrack's buffer and
     the KF-3D time step). The run is labelled by the tracker, or by the estimator's name for
     ``bytetrack_3d``. Tracker and estimator CPU seconds are recorded separately in ``runs``.
+    ``bytetrack_3d`` also gets each frame's camera, so its predicted boxes follow the wearer's head
+    (``config.bytetrack.reanchor_on_root`` / ``rotation_compensation``, :mod:`ego_motion`).
     """
     config = config or EgoTrackingConfig()
     if tracker not in EGO_TRACKERS:
@@ -241,7 +243,10 @@ def track_ego_view(
         if tracker == "sort":
             result = engine.update(xyxy_to_ltwh(boxes_xyxy), scores)
         else:
-            result = engine.update(xyxy_to_ltwh(boxes_xyxy), scores, roots_world)
+            # only the 3D-aided run sees the camera (its box prediction follows the head's motion,
+            # ByteTrackConfig.reanchor_on_root); plain ByteTrack stays the paper's 2D baseline
+            camera = ego.camera if tracker == "bytetrack_3d" else None
+            result = engine.update(xyxy_to_ltwh(boxes_xyxy), scores, roots_world, camera=camera)
         tracker_s += time.process_time() - start
         out_frame.append(np.full(len(result.track_ids), ego.frame, dtype=np.int64))
         out_id.append(result.track_ids)

@@ -63,6 +63,20 @@ class BoxKalmanFilter:
         """Correct with an observed (4,) ``ltwh`` box."""
         self.kf.update(ltwh_to_usr(box_ltwh))
 
+    def move_centre(self, centre_uv: np.ndarray, scale: float = 1.0, centre_std: float = 0.0) -> None:
+        """Re-anchor the state at ``centre_uv`` (2,) pixels with the box's linear size times
+        ``scale``, from a prediction that knows the camera's motion (:mod:`ego_motion`). The
+        centre and area velocities are zeroed: the image motion they learnt was mostly the
+        camera's, which the new anchor already accounts for; carried on, it would push the next
+        prediction off again. ``centre_std`` (pixels) is the new anchor's own uncertainty, added
+        to the centre's variance so the next update weighs the detection accordingly."""
+        x = self.kf.x
+        x[0, 0], x[1, 0] = float(centre_uv[0]), float(centre_uv[1])
+        x[2, 0] *= float(scale) ** 2  # area; the aspect ratio is kept
+        x[4:, 0] = 0.0
+        self.kf.P[0, 0] += centre_std**2
+        self.kf.P[1, 1] += centre_std**2
+
     @property
     def box_ltwh(self) -> np.ndarray:
         """(4,) current state as ``ltwh``."""
@@ -80,6 +94,11 @@ class StaticBox:
 
     def update(self, box_ltwh: np.ndarray) -> None:
         self._box = np.asarray(box_ltwh, dtype=np.float64).copy()
+
+    def move_centre(self, centre_uv: np.ndarray, scale: float = 1.0, centre_std: float = 0.0) -> None:
+        """Move the box's centre to ``centre_uv`` (2,), its size times ``scale`` (no covariance here)."""
+        w, h = self._box[2:] * float(scale)
+        self._box = np.array([centre_uv[0] - w / 2.0, centre_uv[1] - h / 2.0, w, h])
 
     @property
     def box_ltwh(self) -> np.ndarray:

@@ -49,6 +49,10 @@ class Track:
     hit_streak: int = 0
     time_since_update: int = 0
     box_ltwh: np.ndarray = dataclasses.field(default_factory=lambda: np.full(4, np.nan))
+    anchor_offset: np.ndarray = dataclasses.field(default_factory=lambda: np.full(2, np.nan))
+    """(2,) pixels from the root's projection to the box centre at the last match (ego_motion)."""
+    anchor_distance: float = float("nan")
+    """Distance (m) of the root from the camera when the box was last set (ego_motion)."""
 
     @classmethod
     def start(
@@ -74,6 +78,14 @@ class Track:
         self.box_ltwh = self.motion.predict(freeze_scale=freeze_scale)
         if self.root_filter is not None:
             self.root_filter.predict()
+        return self.box_ltwh
+
+    def move_box(self, centre_uv: np.ndarray, scale: float = 1.0, centre_std: float = 0.0) -> np.ndarray:
+        """Re-anchor the predicted box at ``centre_uv`` (2,), size times ``scale`` (the motion
+        model's state follows, velocities zeroed, ``centre_std`` pixels of uncertainty added);
+        returns the (4,) box."""
+        self.motion.move_centre(centre_uv, scale, centre_std)
+        self.box_ltwh = self.motion.box_ltwh
         return self.box_ltwh
 
     def update(
