@@ -48,6 +48,8 @@ class EgoTracksConfig(dg.Config):
     gate_max_distance_m: float = Field(_T.gate_max_distance_m, description="3D gate, metres (ByteTrackConfig default).")
     motion: str = Field("kalman", description="Box motion model of every tracker: 'kalman' (SORT's KF-2D, as published) or "
                                               "'static' (no motion model; the ablation of benchmarks/tracking.py, where head turns make the KF-2D lag).")
+    reanchor_on_root: bool = Field(_T.bytetrack.reanchor_on_root, description="3D-aided runs: re-anchor each track's predicted box at its KF-3D root projected into the current camera (follows the wearer's head turns).")
+    rotation_compensation: bool = Field(_T.bytetrack.rotation_compensation, description="3D-aided runs: warp predicted boxes of tracks without a usable root by the camera's rotation between frames (from camera_poses).")
     root_height_m: float = Field(_G.root_height_m, description="SimpleBaseline pelvis height above the ground (0.53 x 1.70 m stature).")
     egoformer_device: str = Field("auto", description="Torch device of the EgoFormer estimator (auto: GPU when present).")
     min_visible_fraction: float = Field(_R.min_visible_fraction, description="gt_* figures: ground-truth boxes seen less are ignored (simulated detector's 50 % point).")
@@ -57,14 +59,15 @@ def _tracking_config(config: EgoTracksConfig) -> EgoTrackingConfig:
     base = EgoTrackingConfig()
     return EgoTrackingConfig(
         sort=dataclasses.replace(base.sort, motion=config.motion),
-        bytetrack=dataclasses.replace(base.bytetrack, motion=config.motion),
+        bytetrack=dataclasses.replace(base.bytetrack, motion=config.motion, reanchor_on_root=config.reanchor_on_root,
+                                      rotation_compensation=config.rotation_compensation),
         w3d=config.w3d, distance_scale_m=config.distance_scale_m, gate_max_distance_m=config.gate_max_distance_m,
     )
 
 
 @dg.asset(
     partitions_def=clips_partitions, group_name=EGOFORMER_GROUP, owners=OWNERS, io_manager_key=PRODUCT_IO_MANAGER_KEY,
-    code_version="1", kinds={"python", "parquet", "pytorch"},
+    code_version="2", kinds={"python", "parquet", "pytorch"},
     pool=GPU_POOL,  # EgoFormer inference runs on the GPU when there is one (egoformer_device "auto")
     check_specs=[dg.AssetCheckSpec(CHECK_TRACKS, asset="egoformer_tracks",
                                    description="Each tracker produced tracks on this test clip.")],
