@@ -23,7 +23,7 @@ from eh_core.evaluation.camera_poses import evaluate_camera_poses  # noqa: E402
 
 HEADER = ("clip", "source", "exo reg.", "ego reg./given", "matches/frame med.", "PnP inliers med.", "fit rms px",
           "reproj. px", "exo rot. med. deg", "exo pos. med. m", "ego rot. max deg", "ego pos. max m",
-          "ground err. m", "head height med. m", "s inputs",
+          "ground err. m", "head height med. m", "ring pts / exo obs.", "s inputs",
           "s sfm", "s localize", "s align", "s BA", "s ground", "s total", "CPU s")
 
 
@@ -44,12 +44,16 @@ def main() -> None:
     parser.add_argument("--merge-exo-frames", action=argparse.BooleanOptionalAction,
                         default=CameraPosesSettings.ba_merge_exo_frames,
                         help="rig BA: one observation per (exo camera, point)")
+    parser.add_argument("--ring-points", action=argparse.BooleanOptionalAction,
+                        default=CameraPosesSettings.ba_ring_points,
+                        help="rig BA: + points triangulated from the RGB frames inside the ring (eh_core.ring_points)")
     args = parser.parse_args()
     settings = dataclasses.replace(CameraPosesSettings(), source=args.source, ego_frame_step=args.ego_frame_step,
                                    exo_frames_per_camera=args.exo_frames, sfm_max_num_features=args.max_features,
                                    localize_ego=not args.no_localize, ego_in_sfm=args.ego_in_sfm,
                                    sfm_num_threads=args.sfm_threads,
-                                   ba_gravity_metric_vio=args.gravity_metric, ba_merge_exo_frames=args.merge_exo_frames)
+                                   ba_gravity_metric_vio=args.gravity_metric, ba_merge_exo_frames=args.merge_exo_frames,
+                                   ba_ring_points=args.ring_points)
     print("| " + " | ".join(HEADER) + " |")
     print("|" + "---|" * len(HEADER))
     for clip in args.clips:
@@ -77,6 +81,8 @@ def main() -> None:
                    "camera_rotation_error_deg_median", "camera_position_error_m_median",
                    "ego_rotation_error_deg_max", "ego_position_error_m_max", "ground_height_error_m")),
                f"{report.head_height_median_m:.3f}",
+               (f"{report.bundle_adjustment['ring_points']} / {report.bundle_adjustment['ring_exo_observations']}"
+                if "ring_points" in report.bundle_adjustment else "-"),
                f"{s.get('inputs', 0):.1f}", f"{s.get('sfm', 0):.1f}", f"{s.get('localization', 0):.1f}",
                f"{s.get('alignment', 0):.2f}", f"{s.get('bundle_adjustment', 0):.1f}",
                f"{s.get('ground', 0):.2f}", f"{total:.1f}", f"{cpu:.1f}")

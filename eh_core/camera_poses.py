@@ -265,6 +265,8 @@ class CameraPosesSettings:
     rig_bundle_adjustment: bool = True  # localized: one BA of exo poses, points and every device's VIO similarity
     ba_gravity_metric_vio: bool = False  # rig BA: each VIO world into the first by yaw + translation (z up, metric)
     ba_merge_exo_frames: bool = False  # rig BA: one observation per (exo camera, point), median over its frames
+    ba_ring_points: bool = True  # rig BA: + points triangulated from the RGB frames, found in the exo images (eh_core.ring_points)
+    ba_ring_max_nfev: int = 30  # ba_ring_points: evaluations per round of the second BA (it starts from the first)
     min_inlier_ratio: float = 0.5
     ground_threshold_m: float = 0.1
     ground_iterations: int = 1000
@@ -323,6 +325,7 @@ class _Reconstruction:
     unregistered: list
     localizations: dict | None = None  # RGB image name -> ego_registration.FrameLocalization
     observations: dict | None = None  # exo group -> ((K,) rows of points3D, (K, 2) COLMAP pixels), frames pooled
+    frame_features: dict | None = None  # ba_ring_points: image name (exo and RGB) -> ego_registration.FrameFeatures
 
 
 def _manifest(manifest_or_capture_dir):
@@ -507,7 +510,7 @@ def _run_sfm(images, cameras, config: CameraPosesSettings, ego_frames: dict | No
 
     def solve(work: Path) -> _Reconstruction:
         result = run_sfm(images, cameras, work, refine_intrinsics=config.refine_intrinsics, config=sfm_config)
-        localizations = observations = None
+        localizations = observations = frame_features = None
         if ego_frames is not None:
             from eh_core.ego_registration import extract_frame_features, localize_frames, model_descriptors
 
@@ -522,6 +525,8 @@ def _run_sfm(images, cameras, config: CameraPosesSettings, ego_frames: dict | No
             if not np.array_equal(model.point_ids, result.point3D_ids):
                 raise AssertionError("model_descriptors and run_sfm disagree on the point order")
             observations = _observations(result.model_dir, model.point_ids, config.ba_merge_exo_frames)
+            if config.ba_ring_points:
+                frame_features = {**_database_features(work / "database.db", list(result.images)), **features}
         return _Reconstruction(
             T_cam_world={n: im.T_cam_world for n, im in result.images.items()},
             cameras={g: (c.model, c.width, c.height, c.params) for g, c in result.cameras.items()},
@@ -530,12 +535,32 @@ def _run_sfm(images, cameras, config: CameraPosesSettings, ego_frames: dict | No
             unregistered=list(result.unregistered),
             localizations=localizations,
             observations=observations,
+            frame_features=frame_features,
         )
 
     if config.work_dir is not None:
         return solve(Path(config.work_dir))
     with tempfile.TemporaryDirectory(prefix="eh-sfm-") as work:
         return solve(Path(work))
+
+
+def _database_features(database: Path, names: list) -> dict:
+    """Image name -> FrameFeatures (COLMAP pixels, float32 descriptors) from a pycolmap database."""
+    import pycolmap
+
+    from eh_core.ego_registration import FrameFeatures
+
+    out = {}
+    db = pycolmap.Database.open(str(database))
+    try:
+        for name in sorted(names):
+            record = db.read_image_with_name(name)
+            keypoints = np.asarray(db.read_keypoints(record.image_id))[:, :2].astype(np.float64)
+            desc = np.asarray(db.read_descriptors(record.image_id).data).astype(np.float32)
+            out[name] = FrameFeatures(keypoints.reshape(-1, 2), desc.reshape(-1, 128))
+    finally:
+        db.close()
+    return out
 
 
 def _read_workplace(folder: Path, images: dict) -> _Reconstruction:
@@ -622,13 +647,69 @@ def _rig_bundle_adjustment(devices, ego: dict, recon: _Reconstruction, S_vio_sfm
         S_init[d] = Similarity.identity() if d == first else S_w_sfm @ S_vio_sfm[d].inverse()
     solution = bundle_adjust_rig(S_w_sfm.apply(recon.points3D), exo_init, exo_obs, dev_obs, S_init,
                                  gate_px=config.ego_refine_gate_px, gravity_metric=config.ba_gravity_metric_vio)
+    ring_figures = {}
+    if config.ba_ring_points and recon.frame_features is not None:
+        solution, ring_figures = _with_ring_points(solution, recon, exo_obs, dev_obs, devices, ego, config)
     T_cam_world = {n: solution.T_cam_world[image_group(n)] for n in recon.T_cam_world
                    if image_group(n) in solution.T_cam_world}
     new = dataclasses.replace(recon, T_cam_world=T_cam_world, points3D=solution.points)
     S_new = {d: solution.S_world_vio[d].inverse() for d in devices}
     figures = {"rms_px_exo": solution.rms_px["exo"], "rms_px_ego": solution.rms_px["ego"],
-               **{f"observations_{k}": v for k, v in solution.num_observations.items()}}
+               **{f"observations_{k}": v for k, v in solution.num_observations.items()},
+               **{f"ring_{k}": v for k, v in ring_figures.items()}}
     return new, S_new, figures
+
+
+def _with_ring_points(solution, recon: _Reconstruction, exo_obs: dict, dev_obs: dict, devices, ego: dict,
+                      config: CameraPosesSettings):
+    """A second rig BA from ``solution`` with the points of ``eh_core.ring_points`` added (their
+    exo and RGB observations); returns (solution, figures). The added points are not returned
+    with the model's (the ground plane is fitted to the SfM points, as without them)."""
+    from eh_core.ego_registration import Observations, bundle_adjust_rig
+    from eh_core.ring_points import PosedImage, ring_points
+    from eh_core.sfm import image_group
+
+    rgb, rgb_key = [], []
+    for d in devices:
+        track = ego[d]
+        S = solution.S_world_vio[d]
+        for i, f in enumerate(track.frames):
+            name = f"{d}/rgb/{_frame_name(f)}"
+            T_vio = track.T_vio_cam["rgb"][i]
+            T = np.eye(4)  # rigid world -> camera with the similarity's rotation and centre (module doc)
+            R_world_cam = S.R @ T_vio[:3, :3]
+            T[:3, :3] = R_world_cam.T
+            T[:3, 3] = -R_world_cam.T @ S.apply(T_vio[:3, 3][None])[0]
+            feats = recon.frame_features[name]
+            rgb.append(PosedImage(name, T, track.lenses["rgb"][i], feats.keypoints, feats.descriptors, int(f)))
+            rgb_key.append((d, i))
+    exo_images = []
+    for name in sorted(recon.T_cam_world):
+        cam = image_group(name)
+        if cam in exo_obs and name in recon.frame_features:
+            feats = recon.frame_features[name]
+            exo_images.append(PosedImage(name, solution.T_cam_world[cam], exo_obs[cam].lens, feats.keypoints,
+                                         feats.descriptors))
+    found = ring_points(rgb, exo_images)
+    if not len(found.points):
+        return solution, found.figures
+    n0 = len(solution.points)
+    points = np.r_[solution.points, found.points]
+    exo_new = dict(exo_obs)
+    for e, (rows, uv) in found.exo.items():
+        cam = image_group(exo_images[e].name)
+        o = exo_new[cam]
+        exo_new[cam] = Observations(o.lens, np.r_[o.point_rows, n0 + rows], np.r_[o.uv, uv])
+    dev_new = dict(dev_obs)
+    for i, (rows, uv) in found.ego.items():
+        d, frame_row = rgb_key[i]
+        T_vio_cam, o = dev_new[d]
+        dev_new[d] = (T_vio_cam, Observations(o.lens, np.r_[o.point_rows, n0 + rows], np.r_[o.uv, uv],
+                                              np.r_[o.frame_rows, np.full(len(rows), frame_row)]))
+    refined = bundle_adjust_rig(points, solution.T_cam_world, exo_new, dev_new, solution.S_world_vio,
+                                gate_px=config.ego_refine_gate_px, gravity_metric=config.ba_gravity_metric_vio,
+                                max_nfev=config.ba_ring_max_nfev)
+    return dataclasses.replace(refined, points=refined.points[:n0]), found.figures
 
 
 def _align_localized(device: str, track: _EgoDevice, recon: _Reconstruction, config: CameraPosesSettings):

@@ -67,6 +67,11 @@ class CameraPosesConfig(dg.Config):
                                         "translation only (Aria VIO is z up and metric; docs/camera-poses.md)")
     ba_merge_exo_frames: bool = Field(False, description="rig BA: one observation per (exo camera, point), the "
                                       "median of its frames (docs/camera-poses.md)")
+    ba_ring_points: bool = Field(True, description="rig BA: + points inside the camera ring triangulated from the "
+                                 "RGB frames and found in the exo images, then a second BA (this project, "
+                                 "eh_core.ring_points; docs/camera-poses.md: exo 0.24 -> 0.09 deg on fencing_s02)")
+    ba_ring_max_nfev: int = Field(30, description="ba_ring_points: evaluations per round of the second BA "
+                                  "(this project: 10 leaves fencing_s02 3 mm less converged)")
     ground_max_below_fraction: float = Field(0.02, description="the ground supports the scene: planes with more "
                                              "than this fraction of the points more than ground_threshold_m below "
                                              "them are rejected (this project: SfM outliers are 0.2-0.8% below the "
