@@ -115,7 +115,7 @@ _SPECS = [
 ]
 
 
-@clip_asset(code_version="1", kinds={"pycolmap"}, check_specs=_SPECS)
+@clip_asset(code_version="2", kinds={"pycolmap"}, check_specs=_SPECS)
 def camera_poses(context: dg.AssetExecutionContext, config: CameraPosesConfig, clip_manifest: ClipManifest):
     """Exo cameras by pycolmap SfM (exo frames + a subsample of ego RGB, known intrinsics held
     fixed), each Aria device's VIO aligned into it by RANSAC Umeyama, the world in the first
