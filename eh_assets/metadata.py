@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+import base64
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import dagster as dg
@@ -16,3 +17,18 @@ def markdown_table(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> dg.M
     lines = ["| " + " | ".join(map(cell, header)) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(map(cell, row)) + " |" for row in rows]
     return dg.MetadataValue.md("\n".join(lines))
+
+
+def add_thumbnail(context: dg.AssetExecutionContext, metadata: dict[str, object], alt: str,
+                  render: Callable[[], tuple[bytes, str, int]]) -> None:
+    """Put ``render()``'s (png, view, frame) into ``metadata["thumbnail"]`` as an inline image.
+
+    A thumbnail never fails the asset: an image that cannot be read (ValueError) or a view/frame
+    the product lacks (KeyError) is logged as a warning and the thumbnail left out."""
+    try:
+        png, view, frame = render()
+    except (ValueError, KeyError) as exc:
+        context.log.warning(f"{context.asset_key.to_user_string()} thumbnail skipped: {exc}")
+        return
+    metadata["thumbnail"] = dg.MetadataValue.md(
+        f"{view}, frame {frame}\n\n![{alt}](data:image/png;base64,{base64.b64encode(png).decode()})")

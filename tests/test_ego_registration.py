@@ -14,6 +14,7 @@ from scipy.spatial.transform import Rotation
 
 from eh_core.alignment import AlignmentError, Similarity, rotation_error_deg
 from eh_core.camera_poses import CameraPosesSettings, invert_rigid, solve_camera_poses_with_report
+from eh_core.cameras.posed import PosedCamera
 from eh_core.cameras.readers import camera_to_colmap
 from eh_core.ego_registration import (
     FrameFeatures,
@@ -37,13 +38,9 @@ def _rgb_lens():
 
 
 def _look_at(centre, target):
-    z = (target - centre) / np.linalg.norm(target - centre)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x /= np.linalg.norm(x)
-    T = np.eye(4)
-    T[:3, :3] = np.stack([x, np.cross(z, x), z])  # rows: camera axes in the world
-    T[:3, 3] = -T[:3, :3] @ centre
-    return T  # T_cam_world
+    """T_cam_world (4, 4) of an upright camera at ``centre`` looking at ``target``: the pose of
+    ``PosedCamera.look_at`` (the lens plays no part in it)."""
+    return np.array(PosedCamera.look_at(_rgb_lens()[0], centre, target).T_cam_world)
 
 
 def _scene(num_frames=30, noise_px=0.3, outlier_fraction=0.2, starved=(), seed=0):

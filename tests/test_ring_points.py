@@ -8,6 +8,7 @@ from scipy.spatial.transform import Rotation
 
 from eh_core.alignment import Similarity, rotation_error_deg
 from eh_core.camera_poses import invert_rigid
+from eh_core.cameras.posed import PosedCamera
 from eh_core.cameras.readers import camera_to_colmap
 from eh_core.ego_registration import Observations, bundle_adjust_rig
 from eh_core.ring_points import PosedImage, RingPointsConfig, ring_points
@@ -21,13 +22,9 @@ def _lens():
 
 
 def _look_at(centre, target):
-    z = (target - centre) / np.linalg.norm(target - centre)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x /= np.linalg.norm(x)
-    T = np.eye(4)
-    T[:3, :3] = np.stack([x, np.cross(z, x), z])
-    T[:3, 3] = -T[:3, :3] @ centre
-    return T  # T_cam_world
+    """T_cam_world (4, 4) of an upright camera at ``centre`` looking at ``target``: the pose of
+    ``PosedCamera.look_at`` (the lens plays no part in it)."""
+    return np.array(PosedCamera.look_at(_lens()[0], centre, target).T_cam_world)
 
 
 def _scene(seed=0, noise_px=0.3):

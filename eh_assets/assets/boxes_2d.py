@@ -3,7 +3,6 @@ wearer id (paper sec. 3, BBox / identity association)."""
 
 # No `from __future__ import annotations`: Dagster reads the context / config annotations at runtime.
 
-import base64
 from pathlib import Path
 
 import dagster as dg
@@ -11,6 +10,7 @@ import numpy as np
 from pydantic import Field
 
 from eh_assets.assets._clip_asset import clip_asset
+from eh_assets.metadata import add_thumbnail
 from eh_core.boxes import BoxSettings, propose_boxes, refine_boxes
 from eh_core.camera_poses import CameraPoses
 from eh_core.capture import ClipManifest
@@ -80,12 +80,7 @@ def boxes_2d(context: dg.AssetExecutionContext, config: Boxes2DConfig, clip_mani
     }
     scores = evaluate_boxes(boxes, Path(clip_manifest.root)) if clip_manifest.has_gt else {}
     metadata.update({f"gt_{k}": float(v) for k, v in scores.items()})
-    try:
-        png, view, frame = boxes_thumbnail(clip_manifest, camera_poses, cylinders, boxes)
-        metadata["thumbnail"] = dg.MetadataValue.md(
-            f"{view}, frame {frame}\n\n![boxes](data:image/png;base64,{base64.b64encode(png).decode()})")
-    except (ValueError, KeyError) as exc:  # a thumbnail never fails the asset
-        context.log.warning(f"boxes_2d thumbnail skipped: {exc}")
+    add_thumbnail(context, metadata, "boxes", lambda: boxes_thumbnail(clip_manifest, camera_poses, cylinders, boxes))
     yield dg.Output(boxes, metadata=metadata)
     yield dg.AssetCheckResult(
         check_name=CHECK_COVERAGE, passed=coverage >= config.min_coverage, severity=dg.AssetCheckSeverity.WARN,

@@ -3,7 +3,6 @@ track of ``poses_3d_refined`` in three stages (paper sec. 3, Mesh recovery, eq. 
 
 # No `from __future__ import annotations`: Dagster reads the context / config annotations at runtime.
 
-import base64
 import time
 from pathlib import Path
 
@@ -12,7 +11,7 @@ import numpy as np
 from pydantic import Field
 
 from eh_assets.assets._clip_asset import clip_asset
-from eh_assets.metadata import markdown_table
+from eh_assets.metadata import add_thumbnail, markdown_table
 from eh_assets.resources import BodyModelResource
 from eh_core.camera_poses import CameraPoses
 from eh_core.capture import ClipManifest
@@ -72,12 +71,7 @@ def meshes(context: dg.AssetExecutionContext, config: MeshesConfig, body_model: 
         gt_dir = Path(clip_manifest.root)  # camera_poses: only to compare with gt in gt's world
         figures = evaluate_meshes(product, gt_dir, world_to_ground_truth(camera_poses, gt_dir), body=body)
         metadata.update({f"gt_{k}": float(v) for k, v in figures.items()})
-    try:
-        png, view, frame = meshes_thumbnail(clip_manifest, camera_poses, product, body)
-        metadata["thumbnail"] = dg.MetadataValue.md(
-            f"{view}, frame {frame}\n\n![meshes](data:image/png;base64,{base64.b64encode(png).decode()})")
-    except (ValueError, KeyError) as exc:  # a thumbnail never fails the asset
-        context.log.warning(f"meshes thumbnail skipped: {exc}")
+    add_thumbnail(context, metadata, "meshes", lambda: meshes_thumbnail(clip_manifest, camera_poses, product, body))
     yield dg.Output(product, metadata=metadata)
 
     # Two levels: a mediocre fit is worth a look (WARN) but still a body on its skeleton; a fit

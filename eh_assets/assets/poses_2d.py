@@ -3,13 +3,13 @@ RGB views, cleaned by the official rules (paper sec. 3, 2D pose)."""
 
 # No `from __future__ import annotations`: Dagster reads the context / config annotations at runtime.
 
-import base64
 
 import dagster as dg
 import numpy as np
 from pydantic import Field
 
 from eh_assets.assets._clip_asset import clip_asset
+from eh_assets.metadata import add_thumbnail
 from eh_core.boxes import Boxes2D
 from eh_core.capture import ClipManifest
 from eh_core.pose2d import CleaningSettings, OnnxTopDownEstimator, PoseEstimator2D, SimulatedPoseEstimator, TopDownSettings
@@ -60,12 +60,7 @@ def poses_2d(context: dg.AssetExecutionContext, config: Poses2DConfig, clip_mani
         "estimator": poses.estimator, **{f"dropped_{r}": int(c) for r, c in zip(reasons, counts)},
         "confident_keypoints_mean": float(poses.confident[poses.kept].sum(1).mean()) if poses.kept.any() else 0.0,
     }
-    try:
-        png, view, frame = skeleton_thumbnail(clip_manifest, poses)
-        metadata["thumbnail"] = dg.MetadataValue.md(
-            f"{view}, frame {frame}\n\n![poses](data:image/png;base64,{base64.b64encode(png).decode()})")
-    except (ValueError, KeyError) as exc:  # a thumbnail never fails the asset
-        context.log.warning(f"poses_2d thumbnail skipped: {exc}")
+    add_thumbnail(context, metadata, "poses", lambda: skeleton_thumbnail(clip_manifest, poses))
     yield dg.Output(poses, metadata=metadata)
     yield dg.AssetCheckResult(check_name=CHECK_KEPT, passed=kept >= config.min_kept_fraction,
                               severity=dg.AssetCheckSeverity.WARN,
