@@ -418,6 +418,8 @@ def solve_camera_poses_with_report(
     check_settings(config)
     watch = _Stopwatch()
     manifest = _manifest(manifest_or_capture_dir)
+    if not manifest.ego_devices and config.source in ("auto", "colmap_workplace"):
+        return _known_calibration(manifest, config, watch)  # exo only: no VIO, the calibration is the world
     inputs = read_inputs(manifest, config)
     watch.lap("inputs")
     recon = reconstruct_clip(inputs, config, watch.lap)
@@ -457,4 +459,20 @@ def solve_camera_poses_with_report(
         head_height_min_m=_finite_extreme(np.nanmin, world.head_check.heights),
         head_height_max_m=_finite_extreme(np.nanmax, world.head_check.heights),
     )
+    return product, report
+
+
+def _known_calibration(manifest: ClipManifest, config: CameraPosesSettings, watch: _Stopwatch):
+    """An exo-only capture: the poses of its known calibration (``eh_core.calibration.known``)."""
+    from eh_core.calibration.known import known_camera_poses
+
+    product = known_camera_poses(manifest, config.colmap_workplace_dir or None)
+    watch.lap("known_calibration")
+    exo = list(manifest.exo_cameras)
+    nan = float("nan")
+    report = SolveReport(
+        source=product.source, vio_source="none", exo_cameras=exo, registered_exo=exo, missing_exo=[],
+        ego_images={}, registered_ego={}, device_inliers={}, device_scale={}, num_points3D=0, ground_inliers=0,
+        ground_tilt_deg=nan, head_check_passed=True, head_check_message="no wearers (exo-only capture)",
+        head_height_median_m=nan, seconds=watch.seconds)
     return product, report

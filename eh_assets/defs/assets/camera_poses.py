@@ -16,6 +16,7 @@ from eh_assets.defs.io_manager import SCRATCH_FOLDER, ProductIOManager
 from eh_assets.defs.metadata import markdown_table
 from eh_core.calibration.settings import CameraPosesSettings
 from eh_core.calibration.solve import solve_camera_poses_with_report
+from eh_core.calibration.known import SOURCE as KNOWN_CALIBRATION
 from eh_core.camera_poses import CameraPoses
 from eh_core.capture import ClipManifest
 from eh_core.human_limits import HEAD_HEIGHT_MAX_M, HEAD_HEIGHT_MIN_M
@@ -147,6 +148,8 @@ def camera_poses(context: dg.AssetExecutionContext, config: CameraPosesConfig, c
             for d in poses.devices]
     metadata = {
         "source": poses.source,
+        # exo-only: the capture's own calibration was taken, nothing solved (eh_core.calibration.known)
+        "calibration": "given (colmap/workplace)" if poses.source == KNOWN_CALIBRATION else "solved",
         "vio_source": report.vio_source,
         "exo_registered": len(report.registered_exo),
         "exo_cameras": len(report.exo_cameras),
@@ -179,6 +182,9 @@ def _scratch_root(context: dg.AssetExecutionContext) -> str | None:
 
 
 def _checks(poses: CameraPoses, report, config: CameraPosesConfig, manifest: ClipManifest):
+    if poses.source == KNOWN_CALIBRATION:
+        yield from _known_calibration_checks(poses, config, manifest)
+        return
     error = poses.exo_reprojection_error_px
     severe = not math.isfinite(error) or error > config.reprojection_error_px
     # WARN above reprojection_warn_px, ERROR (the bar in error_px) above reprojection_error_px.
@@ -207,6 +213,18 @@ def _checks(poses: CameraPoses, report, config: CameraPosesConfig, manifest: Cli
         Bar("head_height_max_m", _num(report.head_height_max_m), "<=", config.head_max_height_m),
         asset_key=ASSET, severity=dg.AssetCheckSeverity.ERROR, description=report.head_check_message,
         metadata={"head_height_median_m": _num(report.head_height_median_m)})
+    yield _accuracy_check(poses, config, manifest)
+
+
+def _known_calibration_checks(poses: CameraPoses, config: CameraPosesConfig, manifest: ClipManifest):
+    """An exo-only capture's poses are its given calibration: nothing was solved or aligned."""
+    why = "known calibration (colmap/workplace), no SfM / no Aria device"
+    yield not_measured(CHECK_REPROJECTION, why, asset_key=ASSET)
+    missing = [c for c in manifest.exo_cameras if c not in poses.views()]
+    yield bar_check(CHECK_EXO_REGISTERED, Bar("exo_missing", len(missing), "<=", 0), asset_key=ASSET,
+                    severity=dg.AssetCheckSeverity.ERROR, description=f"{len(poses.views())} exo cameras calibrated")
+    yield not_measured(CHECK_DEVICES_ALIGNED, "no Aria device", asset_key=ASSET)
+    yield not_measured(CHECK_HEAD_HEIGHTS, "no wearers", asset_key=ASSET)
     yield _accuracy_check(poses, config, manifest)
 
 
