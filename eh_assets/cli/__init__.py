@@ -13,6 +13,7 @@ from eh_assets.cli.doctor import doctor, version_callback
 from eh_assets.cli.detect import detect
 from eh_assets.cli.evaluate import eval_app
 from eh_assets.cli.export import export_app
+from eh_assets.cli.importers import import_app
 from eh_assets.cli.models import models_app
 from eh_assets.cli.synth import synth
 from eh_assets.cli.track import track_app
@@ -48,5 +49,6 @@ app.add_typer(eval_app, name="eval")
 app.add_typer(export_app, name="export")
 app.add_typer(track_app, name="track")
 app.add_typer(models_app, name="models")
+app.add_typer(import_app, name="import")
 
 __all__ = ["app"]

@@ -138,3 +138,4 @@ def test_a_camera_without_its_video_is_named(demo, tmp_path):
     with pytest.raises(CaptureFormatError, match="no video for calibrated camera.*cam03"):
         import_pose2sim(copy, tmp_path / "out")
     assert not list(tmp_path.glob(".out*")) and not (tmp_path / "out").exists()
+
