@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
+import warnings
 import subprocess
 import sys
 import time
@@ -129,11 +130,19 @@ def score(joints: np.ndarray, kp: np.ndarray, cameras: list) -> dict[str, float]
     with np.errstate(invalid="ignore"):
         mean_inlier = np.nansum(np.where(inl, err, 0), axis=0) / inl.sum(axis=0)
     used = valid & (inl.sum(axis=0) > 0)
-    cov = limb_cov_per_person(joints, np.zeros(len(joints), int), np.arange(len(joints)))[0]
+    common = np.full_like(joints, np.nan)
+    common[:, COMMON] = joints[:, COMMON]  # the same limbs for every method (no eye / ear limbs)
+    cov = limb_cov_per_person(common, np.zeros(len(joints), int), np.arange(len(joints)))[0]
+    lengths = np.linalg.norm(common[:, LIMB_JOINTS[:, 0]] - common[:, LIMB_JOINTS[:, 1]], axis=2)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        med = np.nanmedian(lengths, axis=0)
+        robust = 1.4826 * np.nanmedian(np.abs(lengths - med), axis=0) / med  # MAD-based: the typical frame
     return {"valid_fraction": float(valid.mean()),
             "reprojection_px_median": float(np.median(mean_inlier[used])) if used.any() else float("nan"),
             "inlier_ratio": float(inl.sum() / (obs & valid[None]).sum()),
-            "bone_cov_median": float(np.nanmedian(cov)), "limbs": len(LIMB_JOINTS)}
+            "bone_cov_median": float(np.nanmedian(cov)), "bone_cov_robust_median": float(np.nanmedian(robust)),
+            "limbs": int(np.isfinite(cov).sum())}
 
 
 def calibration_agreement(project: Path, poses) -> str:
@@ -162,6 +171,7 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=100)
     parser.add_argument("--work", type=Path, default=ROOT / ".bench" / "pose2sim_demo")
     parser.add_argument("--pose2sim-python", default="/work/venvs/pose2sim/bin/python")
+    parser.add_argument("--reuse", action="store_true", help="score the products already in --work again")
     args = parser.parse_args()
 
     from eh_assets.defs.io_manager import read_product
@@ -170,13 +180,17 @@ def main() -> None:
     from eh_core.poses import inlier_ratio
 
     install_models()
-    if args.work.exists():
-        shutil.rmtree(args.work)
     data = args.work / "data"
-    t0 = time.perf_counter()
-    report = import_pose2sim(DEMO, data / "demo_single", max_frames=args.frames)
-    import_s = time.perf_counter() - t0
-    key, seconds = materialize(data, args.work / "storage")
+    if args.reuse and (args.work / "storage" / "meshes").is_dir():  # score again without re-running the assets
+        key, seconds, import_s = next((args.work / "storage" / "meshes").glob("*.parquet")).stem, {}, float("nan")
+        fps = json.loads((data / "demo_single" / "metadata.json").read_text())["fps"]
+    else:
+        if args.work.exists():
+            shutil.rmtree(args.work)
+        t0 = time.perf_counter()
+        fps = import_pose2sim(DEMO, data / "demo_single", max_frames=args.frames).fps
+        import_s = time.perf_counter() - t0
+        key, seconds = materialize(data, args.work / "storage")
     product = lambda asset: read_product(args.work / "storage" / asset / f"{key}.parquet")  # noqa: E731
     poses, p2d, p3d, refined = (product(a) for a in ("camera_poses", "poses_2d", "poses_3d", "poses_3d_refined"))
     views, frames = poses.views(), sorted(set(int(f) for f in p3d.frame))
@@ -195,6 +209,7 @@ def main() -> None:
             "eh poses_3d_refined": score(track(refined.person, refined.frame, refined.joints), kp, cameras)}
 
     project = args.work / "pose2sim_project"
+    shutil.rmtree(project, ignore_errors=True)
     (project / "calibration").mkdir(parents=True)
     shutil.copy(DEMO / "Config.toml", project / "Config.toml")
     shutil.copy(next((DEMO / "calibration").glob("*.qca.txt")), project / "calibration")
@@ -212,13 +227,14 @@ def main() -> None:
         print(f"Pose2Sim failed (exit {run.returncode}); its output is in {args.work / 'pose2sim.log'}:\n"
               + (run.stderr or run.stdout)[-2000:])
 
-    print(f"Pose2Sim Demo_SinglePerson: {len(views)} cameras x {len(frames)} frames ({report.fps:g} fps); "
+    print(f"Pose2Sim Demo_SinglePerson: {len(views)} cameras x {len(frames)} frames ({fps:g} fps); "
           f"import {import_s:.1f} s; Pose2Sim run {p2s_s:.1f} s")
     print("\n| method (13 joints, scored alike) | valid-joint fraction | median reprojection px | "
-          "inlier ratio (<= 15 px) | bone-length CV (median of 12 limbs) |\n| --- | --- | --- | --- | --- |")
+          "inlier ratio (<= 15 px) | bone-length CV (median of 12 limbs) | robust bone-length CV (MAD) |\n"
+          "| --- | --- | --- | --- | --- | --- |")
     for name, r in rows.items():
         print(f"| {name} | {r['valid_fraction']:.3f} | {r['reprojection_px_median']:.1f} | {r['inlier_ratio']:.3f} | "
-              f"{r['bone_cov_median']:.3f} |")
+              f"{r['bone_cov_median']:.3f} | {r['bone_cov_robust_median']:.3f} |")
     errors = p3d.reprojection_error_px[p3d.valid]
     print(f"\neh poses_3d own figures (17 joints, inlier threshold 20 px): valid {p3d.valid.mean():.3f}, median "
           f"reprojection {np.median(errors):.1f} px, inlier ratio {inlier_ratio(p3d):.3f}")

@@ -34,7 +34,7 @@ class ExoPersonSettings:
     min_score: float = 0.5  # detections below are ignored (the BlazePose presence gate)
     max_distance_m: float = 0.6  # feet points of one person across views (2 x radius: this project)
     min_views: int = 2  # a person must be seen by two views (one view cannot place it in 3D)
-    max_step_m: float = 0.5  # a person moves less between two frames (this project: 30 m/s at 60 fps is a bound)
+    max_step_m: float = 0.5  # a person moves less per frame apart (this project: 30 m/s at 60 fps is a bound)
     min_height_m: float = 0.5  # box tops lower than this above the feet are not a standing / sitting person
     max_height_m: float = 2.6
 
@@ -135,7 +135,7 @@ def exo_person_cylinders(detections: Detections, poses: CameraPoses,
     normal, offset = poses.ground_plane
     up = np.asarray(normal, dtype=np.float64)
     out = {k: [] for k in ("person", "frame", "bottom", "height")}
-    last: dict[int, np.ndarray] = {}  # person id -> position at its last frame
+    last: dict[int, tuple] = {}  # person id -> (position, frame) where last seen
     next_id = 0
     for frame in np.unique(frames):
         idx = np.flatnonzero(frames == frame)
@@ -152,15 +152,16 @@ def exo_person_cylinders(detections: Detections, poses: CameraPoses,
         ids = [-1] * len(found)
         known = sorted(last)
         if known:
-            cost = np.linalg.norm(centres[:, None, :] - np.array([last[k] for k in known])[None], axis=2)
+            cost = np.linalg.norm(centres[:, None, :] - np.array([last[k][0] for k in known])[None], axis=2)
+            gate = s.max_step_m * np.maximum(1, frame - np.array([last[k][1] for k in known]))  # frames apart
             for r, c in zip(*linear_sum_assignment(cost)):
-                if cost[r, c] <= s.max_step_m:
+                if cost[r, c] <= gate[c]:
                     ids[r] = known[c]
         for g, pid in enumerate(ids):
             if pid < 0:
                 pid = ids[g] = next_id
             next_id = max(next_id, pid + 1)
-            last[pid] = centres[g]
+            last[pid] = (centres[g], int(frame))
             out["person"].append(pid), out["frame"].append(int(frame))
             out["bottom"].append(centres[g]), out["height"].append(found[g][1])
     n = len(out["person"])
