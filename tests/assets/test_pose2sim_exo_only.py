@@ -2,7 +2,8 @@
 exo-only capture and annotated by Dagster with the shipped BlazePose on its real pixels:
 camera_poses takes the known calibration, cylinders come from the detector alone, then
 boxes_2d, poses_2d, poses_3d, poses_3d_refined and meshes run. The first FRAMES frames keep it
-short. Thresholds are the figures measured on these frames (docs/models.md) with a margin."""
+short. Thresholds are the figures measured on these frames (`benchmarks/pose2sim_demo.py
+--frames 10`, docs/models.md) with a margin; each measured value is in a comment."""
 
 from __future__ import annotations
 
@@ -28,7 +29,7 @@ from eh_core.capture.pose2sim import import_pose2sim
 from eh_core.model_files import install_models
 from eh_core.poses import inlier_ratio, limb_cov_per_person
 
-FRAMES = 6
+FRAMES = 10  # meshes fits tracks of at least 10 valid frames
 
 
 @pytest.fixture(scope="module")
@@ -70,24 +71,32 @@ def test_the_detector_finds_the_one_person_at_every_frame(annotated):
     key, storage, _ = annotated
     cyl = _product(storage, key, "cylinders")
     assert sorted(set(cyl.person.tolist())) == [0] and sorted(cyl.frame.tolist()) == list(range(1, FRAMES + 1))
-    # standing in the middle of the camera ring, box top (head top + margin) 1.6-1.7 m (measured 1.65)
-    assert np.all(np.abs(cyl.center_bottom[:, :2] - [-1.37, -0.01]).max(axis=1) < 0.25)
-    assert np.all((cyl.height > 1.5) & (cyl.height < 1.85))
+    # in the middle of the camera ring: measured x -1.39..-1.31, y -0.015..-0.009 m
+    assert np.abs(cyl.center_bottom[:, :2] - [-1.35, -0.01]).max() < 0.15
+    assert np.all((cyl.height > 1.55) & (cyl.height < 1.75))  # box top (head top + margin): 1.646-1.657 m
     boxes = _product(storage, key, "boxes_2d")
-    assert boxes.matched.mean() >= 0.95  # every view sees the person; measured 1.0
+    assert boxes.matched.mean() >= 0.95  # every view sees the person: 1.0
 
 
 def test_real_keypoints_triangulate_consistently(annotated):
     key, storage, _ = annotated
     p3 = _product(storage, key, "poses_3d")
     valid = p3.valid
-    errors = p3.reprojection_error_px[valid]
-    # measured on these frames: valid 1.00, median reprojection 6.7 px, inlier ratio 0.77
-    assert valid.mean() >= 0.9
-    assert np.median(errors) < 12.0
-    assert inlier_ratio(p3) >= 0.6
+    assert valid.mean() >= 0.9  # 1.0
+    assert np.median(p3.reprojection_error_px[valid]) < 8.0  # 5.4 px
+    assert inlier_ratio(p3) >= 0.6  # 0.72
     ankles = p3.joints[:, 15:17][valid[:, 15:17]]
-    assert np.all((ankles[:, 2] > -0.1) & (ankles[:, 2] < 0.35))  # the Qualisys floor is z = 0, metres
+    assert np.all((ankles[:, 2] > 0.0) & (ankles[:, 2] < 0.3))  # 0.12-0.20 m: the Qualisys floor is z = 0, metres
+    raw = np.where(valid[..., None], p3.joints, np.nan)
+    cov = np.concatenate(list(limb_cov_per_person(raw, p3.person, p3.frame).values()))
+    assert np.nanmedian(cov) < 0.05  # bone lengths steady over the frames: 0.027
     refined = _product(storage, key, "poses_3d_refined")
     cov = np.concatenate(list(limb_cov_per_person(refined.joints, refined.person, refined.frame).values()))
-    assert np.nanmedian(cov) < 0.05  # bone lengths steady over the frames (measured 0.01)
+    assert np.nanmedian(cov) < 0.005  # the refinement's limb term: 0.0003
+
+
+def test_a_body_mesh_is_fitted_to_the_real_person(annotated):
+    key, storage, _ = annotated
+    mesh = _product(storage, key, "meshes")
+    assert mesh.num_rows == FRAMES and mesh.valid.all()
+    assert np.nanmedian(mesh.joint_error_m) < 0.03  # 0.017 m
