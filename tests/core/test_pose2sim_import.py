@@ -139,3 +139,15 @@ def test_a_camera_without_its_video_is_named(demo, tmp_path):
         import_pose2sim(copy, tmp_path / "out")
     assert not list(tmp_path.glob(".out*")) and not (tmp_path / "out").exists()
 
+
+
+def test_an_exo_only_capture_without_calibration_is_refused_naming_the_folder(demo, tmp_path):
+    from eh_core.calibration.settings import CameraPosesError
+    from eh_core.calibration.solve import solve_camera_poses_with_report
+
+    import_pose2sim(demo, tmp_path / "clip", max_frames=1)
+    poses, report = solve_camera_poses_with_report(tmp_path / "clip")
+    assert poses.source == "known_calibration" and report.registered_exo == poses.views()
+    shutil.rmtree(tmp_path / "clip" / "colmap")
+    with pytest.raises(CameraPosesError, match="no Aria device .* no known exo calibration"):
+        solve_camera_poses_with_report(tmp_path / "clip")
