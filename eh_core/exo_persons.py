@@ -32,11 +32,11 @@ class ExoPersonSettings:
     radius_m: float = DEFAULT_RADIUS_M  # official cfg.BBOX.ROI_CYLINDER_RADIUS
     height_factor: float = DEFAULT_HEIGHT_FACTOR  # the head is the top / this (as for wearers)
     min_score: float = 0.5  # detections below are ignored (the BlazePose presence gate)
-    max_distance_m: float = 0.6  # feet points of one person across views (2 x radius: this project)
+    max_distance_m: float = 0.6  # a view's centre ray joins a person within half of this (2 x radius: this project)
     min_views: int = 2  # a person must be seen by two views (one view cannot place it in 3D)
     max_step_m: float = 0.5  # a person moves less per frame apart (this project: 30 m/s at 60 fps is a bound)
     min_height_m: float = 0.5  # box tops lower than this above the feet are not a standing / sitting person
-    max_height_m: float = 2.6
+    max_height_m: float = 2.6  # nor higher than this (a wrong grouping of two people's boxes)
 
 
 def _height_above(feet: np.ndarray, origins: np.ndarray, directions: np.ndarray, up: np.ndarray) -> np.ndarray:
