@@ -2,10 +2,10 @@
 
 With Aria wearers the cylinder stands under the device (``eh_core.cylinders``). Without them,
 people are found across the calibrated static views: each detection gives the ray through the
-middle of its box (the body's centre) and through the middle of its top edge. Per frame,
-detections are grouped greedily (best score first, at most one per view) while their centre
-rays pass within ``max_distance_m / 2`` of the group's least-squares centre; a group seen by
-``min_views`` views is a person. Its cylinder stands on the centre dropped onto the ground
+middle of its box (the body's centre) and through the middle of its top edge. Per frame, the
+best-supported group first (``_group_frame``: the most views whose centre rays pass within
+``max_distance_m / 2`` of one point, one detection per view) is a person, while it has at least
+``min_views`` views. Its cylinder stands on the centre dropped onto the ground
 plane, as high as the median height at which the top rays pass over that spot (the box top:
 head top plus the box margin). Identities over frames: Hungarian matching of the positions to
 each person's last one (``max_step_m``). Cheap, and right for people apart on the floor; two
@@ -94,33 +94,44 @@ def lift_detections(detections: Detections, poses: CameraPoses, min_score: float
 
 def _group_frame(views: np.ndarray, scores: np.ndarray, origins: np.ndarray, dirs: np.ndarray,
                  s: ExoPersonSettings) -> list[tuple[np.ndarray, np.ndarray]]:
-    """(member indices, 3D body centre) of each person in one frame's detections: greedily, best
-    score first, a detection joins the group whose centre (the rays' least-squares point) its
-    ray passes within ``max_distance_m`` / 2 of, at most one per view; groups of fewer than
-    ``min_views`` views are dropped."""
-    groups: list[list[int]] = []
-    centres: list[np.ndarray | None] = []
+    """(member indices, 3D body centre) of each person in one frame's detections.
+
+    Every pair of detections in two views whose centre rays pass within ``max_distance_m / 2``
+    of their midpoint proposes a centre; each other view adds its detection whose ray passes
+    nearest that centre, within the same gate. The proposal with the most views (then the
+    smallest ray distances) is a person; its detections are removed and the search repeats.
+    Taking the best-supported proposal first matters with several people: two rays from two
+    cameras nearly always pass close somewhere (a ghost of two people), four rays rarely do."""
     gate = s.max_distance_m / 2
-    for i in np.argsort(-scores, kind="stable"):
-        best, best_d = None, gate
-        for g, members in enumerate(groups):
-            if views[i] in {views[m] for m in members}:
-                continue
-            point = centres[g] if centres[g] is not None else _closest_point(
-                origins[[members[0], i]], dirs[[members[0], i]])
-            dist = _ray_distance(point, origins[i], dirs[i])
-            if centres[g] is None:
-                dist = max(dist, _ray_distance(point, origins[members[0]], dirs[members[0]]))
-            if dist <= best_d:
-                best, best_d = g, dist
-        if best is None:
-            groups.append([int(i)]), centres.append(None)
-        else:
-            groups[best].append(int(i))
-            members = groups[best]
-            centres[best] = _closest_point(origins[members], dirs[members])
-    return [(np.array(g), c) for g, c in zip(groups, centres)
-            if c is not None and len({views[m] for m in g}) >= s.min_views]
+    free = np.ones(len(views), dtype=bool)
+    out = []
+    while True:
+        best = None
+        idx = np.flatnonzero(free)
+        for a in range(len(idx)):
+            for b in range(a + 1, len(idx)):
+                i, j = idx[a], idx[b]
+                if views[i] == views[j]:
+                    continue
+                centre = _closest_point(origins[[i, j]], dirs[[i, j]])
+                if max(_ray_distance(centre, origins[k], dirs[k]) for k in (i, j)) > gate:
+                    continue
+                members = [i, j]
+                for view in set(views[idx]) - {views[i], views[j]}:
+                    cand = idx[views[idx] == view]
+                    dist = [_ray_distance(centre, origins[k], dirs[k]) for k in cand]
+                    if min(dist) <= gate:
+                        members.append(cand[int(np.argmin(dist))])
+                members = np.array(members)
+                centre = _closest_point(origins[members], dirs[members])
+                spread = float(np.mean([_ray_distance(centre, origins[k], dirs[k]) for k in members]))
+                key = (len(members), -spread, float(scores[members].sum()))
+                if best is None or key > best[0]:
+                    best = (key, members, centre)
+        if best is None or best[0][0] < s.min_views:
+            return out
+        out.append((best[1], best[2]))
+        free[best[1]] = False
 
 
 def exo_person_cylinders(detections: Detections, poses: CameraPoses,
