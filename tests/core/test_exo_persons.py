@@ -90,3 +90,17 @@ def test_detections_below_the_score_gate_are_ignored():
     low = Detections(view=det.view, frame=det.frame, box=det.box, score=np.full(det.num_rows, 0.2, np.float32),
                      source="test", simulated=True, parameters={})
     assert exo_person_cylinders(low, poses, ExoPersonSettings(min_score=0.5)).num_rows == 0
+
+
+def test_two_people_side_by_side_make_no_ghosts():
+    """Two people 0.9 m apart, seen by all four views: exactly two persons, each where it stands
+    (no third made of two people's boxes). The real two-person case is measured in docs/boxes.md."""
+    poses, cams = _rig()
+    people = {0: ((-0.45, 0.2), (0.0, 0.0), 1.75), 1: ((0.45, -0.2), (0.0, 0.0), 1.35)}
+    cyl = exo_person_cylinders(_detections(cams, people, range(1, 4)), poses)
+    assert sorted(set(cyl.person.tolist())) == [0, 1] and cyl.num_rows == 6
+    for start, _, top in people.values():  # ids are in order of discovery: match by position
+        pid = cyl.person[np.argmin(np.linalg.norm(cyl.center_bottom[:, :2] - start, axis=1))]
+        rows = np.flatnonzero(cyl.person == pid)
+        assert rows.size == 3 and np.abs(cyl.center_bottom[rows, :2] - start).max() < 0.05
+        assert np.abs(cyl.height[rows] - top).max() < 0.05
