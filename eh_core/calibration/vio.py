@@ -11,6 +11,7 @@ import numpy as np
 from eh_core.calibration.settings import CameraPosesError
 from eh_core.cameras import AriaFisheye624Camera
 from eh_core.cameras.colmap_lens import ColmapLens
+from eh_core.cameras.orientation import upright_params, upright_T_world_cam
 from eh_core.cameras.transforms import invert_rigid
 from eh_core.capture import (
     STREAMS,
@@ -63,8 +64,8 @@ def read_ego_device(root: Path, manifest: ClipManifest, device: str, vio_source:
             if any(c is None for c in cams):
                 raise CameraPosesError(f"{mps_dir / 'online_calibration.jsonl'}: no {label!r} camera record")
             T_vio_cam[stream] = T_vio_device @ np.stack([c.T_device_camera for c in cams])
-            lenses[stream] = _lenses([c.params for c in cams], sizes[stream], AriaFisheye624Camera)
-        return EgoDevice(device, frames, T_vio_cam, lenses)
+            lenses[stream] = np.stack([c.params for c in cams])
+        return _stored_orientation(manifest, EgoDevice(device, frames, T_vio_cam, lenses), sizes)
     series = read_aria_calibs(root / "ego" / device)
     index = {int(f): i for i, f in enumerate(series.frames)}
     missing = [int(f) for f in frames if int(f) not in index]
@@ -72,8 +73,22 @@ def read_ego_device(root: Path, manifest: ClipManifest, device: str, vio_source:
         raise CameraPosesError(f"{root / 'ego' / device / 'calib'}: no calibration for frames {missing[:5]}")
     rows = np.array([index[int(f)] for f in frames])
     T_vio_cam = {s: invert_rigid(series.T_cam_world[s][rows]) for s in STREAMS}
-    lenses = {s: _lenses(series.intrinsics[s][rows], sizes[s], AriaFisheye624Camera) for s in STREAMS}
-    return EgoDevice(device, frames, T_vio_cam, lenses)
+    params = {s: series.intrinsics[s][rows] for s in STREAMS}
+    return _stored_orientation(manifest, EgoDevice(device, frames, T_vio_cam, params), sizes)
+
+
+def _stored_orientation(manifest: ClipManifest, sensor: EgoDevice, sizes: dict) -> EgoDevice:
+    """The device's cameras for its stored images: calib and MPS files give the sensor lens and
+    pose (``lenses``: stream -> (T, 15) params); an upright capture (the release) turns both to
+    the upright images (``eh_core.cameras.orientation``). Lenses become ColmapLens lists."""
+    T_vio_cam, lenses = dict(sensor.T_vio_cam), {}
+    for s in STREAMS:
+        params = np.asarray(sensor.lenses[s], dtype=np.float64)
+        if manifest.aria_orientation == "upright":
+            params = upright_params(params, sizes[s][0])
+            T_vio_cam[s] = upright_T_world_cam(T_vio_cam[s])
+        lenses[s] = _lenses(params, sizes[s], AriaFisheye624Camera)
+    return EgoDevice(sensor.device, sensor.frames, T_vio_cam, lenses)
 
 
 def uses_mps(manifest: ClipManifest, device: str, vio_source: str) -> bool:

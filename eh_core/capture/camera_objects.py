@@ -10,19 +10,27 @@ from eh_core.capture.aria_calib import STREAMS, AriaFrameCalib
 from eh_core.capture.colmap_text import ColmapModel
 
 
-def aria_posed_cameras(frame_calib: AriaFrameCalib, image_sizes: dict) -> dict:
-    """stream -> ``PosedCamera`` (Fisheye624 model, ``T_cam_world`` of the calib file).
+def aria_posed_cameras(frame_calib: AriaFrameCalib, image_sizes: dict, orientation: str = "sensor") -> dict:
+    """stream -> ``PosedCamera`` of the stored images (Fisheye624 model, ``T_cam_world``).
 
-    ``image_sizes``: stream -> (width, height) of that stream's images (e.g. from the
-    ClipManifest row of the view).
+    ``image_sizes``: stream -> (width, height) of that stream's stored images (e.g. from the
+    ClipManifest row of the view). ``orientation``: how the capture stores its Aria images
+    (``ClipManifest.aria_orientation``): ``"sensor"`` — the calib file's lens and pose as they
+    are; ``"upright"`` (the release) — the same lens turned to the upright images
+    (``eh_core.cameras.orientation``).
     """
     from eh_core.cameras import AriaFisheye624Camera, PosedCamera
+    from eh_core.cameras.orientation import check_orientation, upright_params, upright_T_cam_world
 
+    check_orientation(orientation)
     out = {}
     for stream in STREAMS:
         calib = frame_calib.stream(stream)
-        width, height = image_sizes[stream]
-        out[stream] = PosedCamera(AriaFisheye624Camera(calib.intrinsics, int(width), int(height)), calib.T_cam_world)
+        width, height = (int(v) for v in image_sizes[stream])
+        params, T = calib.intrinsics, calib.T_cam_world
+        if orientation == "upright":
+            params, T = upright_params(params, width), upright_T_cam_world(T)
+        out[stream] = PosedCamera(AriaFisheye624Camera(params, width, height), T)
     return out
 
 

@@ -32,6 +32,7 @@ COLMAP_DIR = Path("colmap") / "workplace"
 COLMAP_FILES = ("cameras.txt", "images.txt", "points3D.txt")
 MPS_TRAJECTORY = Path("mps") / "closed_loop_trajectory.csv"
 BAD_IMAGE_POLICIES = ("drop", "fail")
+ARIA_ORIENTATIONS = ("sensor", "upright")  # eh_core.cameras.orientation.ORIENTATIONS
 
 
 def slugify(text: str) -> str:
@@ -158,6 +159,8 @@ def _read_metadata(capture: Path) -> dict:
             fail('wearers must map devices to person ids >= 0, e.g. {"aria01": 0}')
         if len(set(wearers.values())) != len(wearers):
             fail(f"wearers gives one person id to two devices: {wearers}")
+    if "aria_orientation" in meta and meta["aria_orientation"] not in ARIA_ORIENTATIONS:
+        fail(f"aria_orientation is {meta['aria_orientation']!r}, expected one of {ARIA_ORIENTATIONS}")
     if "simulated" in meta and not (
         isinstance(meta["simulated"], list) and all(isinstance(s, str) for s in meta["simulated"])
     ):
@@ -212,6 +215,9 @@ def read_manifest(capture_dir: Path, clip: str | None = None, on_bad_image: str 
     if not is_capture_dir(capture):
         raise CaptureFormatError(capture, "not a capture: holds neither ego/ nor exo/")
     meta = _read_metadata(capture)
+    # A metadata.json is ours: its clips store the sensor orientation unless it says otherwise;
+    # without one the capture is a release sequence, whose Aria images are upright.
+    orientation = meta.get("aria_orientation", "sensor" if (capture / METADATA_FILE).exists() else "upright")
     rows: list[dict] = []
     frame_sets: list[tuple[str, Path, list[int]]] = []
 
@@ -335,6 +341,7 @@ def read_manifest(capture_dir: Path, clip: str | None = None, on_bad_image: str 
         has_gt=has_gt,
         simulated=list(meta.get("simulated", [])),
         bad_images=dict(sorted(bad.items())),
+        aria_orientation=str(orientation),
     )
 
 

@@ -35,6 +35,9 @@ class ClipManifest(Product):
         has_mps     ego devices with MPS output (``closed_loop_trajectory.csv``)
         has_gt      whether ``gt/`` holds ground truth
         simulated   names of inputs produced by a simulator (e.g. ``["detections", "keypoints2d"]``)
+        aria_orientation  how the Aria images are stored: ``"upright"`` (the release: the
+                    sensor image turned 90 degrees clockwise) or ``"sensor"``; the calib files
+                    always hold the sensor lens (``eh_core.cameras.orientation``)
         bad_images  image path (relative to the capture root) -> why it is bad (empty, truncated,
                     wrong size, ...); their frames are not in ``frames`` (``read_manifest``)
     """
@@ -62,6 +65,7 @@ class ClipManifest(Product):
     has_gt: bool
     simulated: list
     bad_images: dict = dataclasses.field(default_factory=dict)
+    aria_orientation: str = "sensor"
 
     @property
     def exo_cameras(self) -> list[str]:
