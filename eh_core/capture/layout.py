@@ -7,6 +7,7 @@ there under "What the reader checks".
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import re
@@ -21,6 +22,7 @@ from eh_core.capture.images import check_image, list_frame_images
 from eh_core.capture.manifest import ClipManifest
 from eh_core.capture.mps import check_trajectory_header
 
+log = logging.getLogger(__name__)
 EXO_CAMERA = re.compile(r"^cam\d{2,}$")
 EGO_DEVICE = re.compile(r"^aria(\d{2,})$")
 METADATA_FILE = "metadata.json"
@@ -193,6 +195,44 @@ def _check_same_frames(views: list[tuple[str, Path, list[int]]]) -> list[int]:
     return union
 
 
+def _frame_of(relative_image: str) -> int:
+    return int(Path(relative_image).stem)
+
+
+def _calib_frames(ego: Path, devices: list[str]) -> list[int]:
+    """The calib files' frames, the same for every device (official ``EgoExoScene`` asserts one
+    ``total_time``); a device lacking a frame that another has names its calib folder."""
+    per_device = {name: set(list_calib_files(ego / name / "calib")) for name in devices}
+    union = set().union(*per_device.values())
+    for name in devices:
+        missing = sorted(union - per_device[name])
+        if missing:
+            other = next(d for d in devices if missing[0] in per_device[d])
+            raise CaptureFormatError(
+                ego / name / "calib",
+                f"no calibration for {len(missing)} frame(s) that {other} has, first {missing[0]:05d}.txt",
+            )
+    if not union:
+        raise CaptureFormatError(ego / devices[0] / "calib", "no calibration files (%05d.txt)")
+    return sorted(union)
+
+
+def _check_required_frames(views: list[tuple[str, Path, list[int]]], required: list[int], calib_dir: Path) -> list[int]:
+    """Every view holds an image for every frame the calib files have; the first view lacking
+    one is named with the frames (and a view that has the first of them)."""
+    for _view, image_dir, frames in views:
+        missing = sorted(set(required) - set(frames))
+        if missing:
+            other = next((d for _, d, f in views if missing[0] in f), None)
+            shown = ", ".join(f"{m:05d}.jpg" for m in missing[:5]) + (" ..." if len(missing) > 5 else "")
+            where = f"e.g. in {other}" if other is not None else "no view has it"
+            raise CaptureFormatError(
+                image_dir,
+                f"{len(missing)} frame(s) missing that the calib files ({calib_dir}) have: {shown} ({where})",
+            )
+    return list(required)
+
+
 def read_manifest(capture_dir: Path, clip: str | None = None, on_bad_image: str = "drop") -> ClipManifest:
     """Validate a capture folder and describe it as a ClipManifest (one row per view).
 
@@ -252,7 +292,27 @@ def read_manifest(capture_dir: Path, clip: str | None = None, on_bad_image: str 
             for stream in STREAMS:
                 add_view(f"{aria.name}/{stream}", aria.name, "ego", stream, aria / "images" / stream)
 
-    all_frames = _check_same_frames(frame_sets)
+    # Frames: with Aria devices, 1..N of the calib files (official ``AriaHuman.total_time``);
+    # every view needs those frames, extra images are ignored with a warning. Exo only: the
+    # frames every view shares.
+    extra_images: dict[str, int] = {}
+    if devices:
+        all_frames = _calib_frames(ego, devices)
+        all_frames = _check_required_frames(frame_sets, all_frames, ego / devices[0] / "calib")
+        for view, image_dir, view_frames in frame_sets:
+            extra = sorted(set(view_frames) - set(all_frames))
+            if extra:
+                extra_images[view] = len(extra)
+                log.warning("%s: %d image(s) for frames the calib files do not have (ignored), first %05d.jpg",
+                            image_dir, len(extra), extra[0])
+        used = set(all_frames)
+        bad = {k: v for k, v in bad.items() if _frame_of(k) in used}
+        bad_frames &= used
+        for name in devices:
+            for path in list_calib_files(ego / name / "calib").values():
+                read_aria_calib(path)
+    else:
+        all_frames = _check_same_frames(frame_sets)
     if bad and on_bad_image == "fail":
         first = min(bad)
         rest = {k: v for k, v in bad.items() if k != first}
@@ -260,23 +320,6 @@ def read_manifest(capture_dir: Path, clip: str | None = None, on_bad_image: str 
     frames = [f for f in all_frames if f not in bad_frames]
     if not frames:
         raise CaptureFormatError(capture, f"every frame has a bad image: {_bad_images_text(bad)}")
-
-    # Every ego device: one well-formed calib file per frame, no more, no fewer.
-    for name in devices:
-        calib_dir = ego / name / "calib"
-        calib_files = list_calib_files(calib_dir)
-        missing = sorted(set(all_frames) - set(calib_files))
-        extra = sorted(set(calib_files) - set(all_frames))
-        if missing:
-            raise CaptureFormatError(
-                calib_dir, f"no calibration for {len(missing)} frame(s), first {missing[0]:05d}.txt"
-            )
-        if extra:
-            raise CaptureFormatError(
-                calib_files[extra[0]], f"calibration for frame {extra[0]}, which has no images"
-            )
-        for path in calib_files.values():
-            read_aria_calib(path)
 
     has_mps = []
     for name in devices:
@@ -341,6 +384,7 @@ def read_manifest(capture_dir: Path, clip: str | None = None, on_bad_image: str 
         has_gt=has_gt,
         simulated=list(meta.get("simulated", [])),
         bad_images=dict(sorted(bad.items())),
+        extra_images=extra_images,
         aria_orientation=str(orientation),
     )
 

@@ -35,6 +35,8 @@ class ClipManifest(Product):
         has_mps     ego devices with MPS output (``closed_loop_trajectory.csv``)
         has_gt      whether ``gt/`` holds ground truth
         simulated   names of inputs produced by a simulator (e.g. ``["detections", "keypoints2d"]``)
+        extra_images  view -> number of images for frames the calib files do not have (ignored,
+                    as the official code ignores them; ``read_manifest`` logs a warning)
         aria_orientation  how the Aria images are stored: ``"upright"`` (the release: the
                     sensor image turned 90 degrees clockwise) or ``"sensor"``; the calib files
                     always hold the sensor lens (``eh_core.cameras.orientation``)
@@ -65,6 +67,7 @@ class ClipManifest(Product):
     has_gt: bool
     simulated: list
     bad_images: dict = dataclasses.field(default_factory=dict)
+    extra_images: dict = dataclasses.field(default_factory=dict)
     aria_orientation: str = "sensor"
 
     @property

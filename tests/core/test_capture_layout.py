@@ -144,8 +144,22 @@ def test_gap_in_one_view_only_names_the_view_and_frame(capture):
     assert "00002.jpg" in error.problem and "exo/cam01/images" in error.problem
 
 
-def test_extra_frame_in_one_view_names_the_views_lacking_it(capture):
+def test_extra_images_are_ignored_with_a_warning(capture, caplog):
+    """Frames come from the calib files (official ``AriaHuman.total_time``); an image for a frame
+    they lack is left out and reported with its view and the count, never fatal."""
     images = capture.root / "ego" / "aria02" / "images" / "rgb"
+    shutil.copy(images / "00003.jpg", images / "00004.jpg")
+    shutil.copy(images / "00003.jpg", images / "00005.jpg")
+    (images / "00005.jpg").write_bytes(b"broken")  # a bad extra image is not a bad frame either
+    with caplog.at_level("WARNING", logger="eh_core.capture.layout"):
+        m = read_manifest(capture.root, on_bad_image="fail")
+    assert m.frames == [1, 2, 3] and m.extra_images == {"aria02/rgb": 2} and m.bad_images == {}
+    assert "aria02/images/rgb: 2 image(s)" in caplog.text and "00004.jpg" in caplog.text
+
+
+def test_exo_only_extra_frame_in_one_view_names_the_views_lacking_it(tmp_path):
+    capture = write_capture(tmp_path / "exo_only", aria_devices=0, frames=3, with_colmap=False)
+    images = capture.root / "exo" / "cam02" / "images"
     shutil.copy(images / "00003.jpg", images / "00004.jpg")
     error = _error(read_manifest, capture.root)
     assert error.path == capture.root / "exo" / "cam01" / "images" and "00004.jpg" in error.problem
@@ -162,11 +176,16 @@ def test_missing_and_extra_calibration_files(capture):
     calib = capture.root / "ego" / "aria01" / "calib"
     (calib / "00002.txt").rename(calib / "00009.txt")
     error = _error(read_manifest, capture.root)
-    assert error.path == calib and "00002.txt" in error.problem
+    assert error.path == calib and "00002.txt" in error.problem and "aria02 has" in error.problem
     (calib / "00009.txt").rename(calib / "00002.txt")
-    shutil.copy(calib / "00003.txt", calib / "00004.txt")
+    shutil.copy(calib / "00003.txt", calib / "00004.txt")  # a frame only aria01 has
     error = _error(read_manifest, capture.root)
-    assert error.path == calib / "00004.txt" and "no images" in error.problem
+    other = capture.root / "ego" / "aria02" / "calib"
+    assert error.path == other and "00004.txt" in error.problem and "aria01 has" in error.problem
+    shutil.copy(other / "00003.txt", other / "00004.txt")  # both have it; no view has its images
+    error = _error(read_manifest, capture.root)
+    assert error.path == capture.root / "exo" / "cam01" / "images"
+    assert "00004.jpg" in error.problem and "no view has it" in error.problem
 
 
 def test_malformed_calib_file_is_reported_by_the_manifest(capture):
