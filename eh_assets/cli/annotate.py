@@ -38,6 +38,12 @@ def annotate(
         Path | None,
         typer.Option(help="Another run's storage root: products upstream of boxes_2d are copied from it, not recomputed."),
     ] = None,
+    sequence_config: Annotated[
+        Path | None,
+        typer.Option("--sequence-config", help="An official EgoHumans sequence YAML (INVALID_ARIAS, INVALID_EXOS, "
+                     "CALIBRATION.MANUAL_*, ANCHOR_EGO_CAMERA) for the clips; default: the *.yaml in each "
+                     "sequence folder."),
+    ] = None,
 ) -> None:
     """Annotate every clip under DATA_ROOT: register partitions, materialize all assets, print a summary.
 
@@ -65,6 +71,14 @@ def annotate(
     if estimators is not None and estimators not in CHOICES:
         typer.echo(f"error: --estimators must be one of {', '.join(CHOICES)}, got {estimators!r}", err=True)
         raise typer.Exit(2)
+    if sequence_config is not None:
+        sequence_config = resolve_cli_path(sequence_config)
+        try:
+            from eh_core.capture.sequence_config import read_sequence_config
+            read_sequence_config(sequence_config)  # a bad file fails here, before anything runs
+        except CaptureFormatError as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(2) from None
     try:
         annotation_assets(asset or ())  # an unknown --asset fails here, before anything is touched
         clips = find_clips(root, clip or ())
@@ -93,6 +107,7 @@ def annotate(
             only=asset or (),
             estimators=estimators,
             reuse_root=resolve_cli_path(reuse) if reuse is not None else None,
+            sequence_config=sequence_config,
         )
     typer.echo(format_summary(outcomes))
     if not all(o.ok for o in outcomes):

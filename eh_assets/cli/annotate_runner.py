@@ -173,6 +173,7 @@ def annotate_clips(
     resources: dict[str, object] | None = None,
     estimators: str | None = None,
     reuse_root: Path | None = None,
+    sequence_config: Path | None = None,
 ) -> list[Outcome]:
     """Register ``clips`` (partition keys), materialize the annotation assets for each one, then
     the ``egoformer`` group stage by stage (:func:`egoformer_stages`): an unpartitioned stage
@@ -187,6 +188,8 @@ def annotate_clips(
     ``simulated``, ``blazepose``, ``onnx``; None: each asset's default). ``reuse_root``: another
     run's storage; the products of assets upstream of boxes_2d (which no estimator choice
     changes) are copied from there, where present, instead of being recomputed.
+    ``sequence_config``: an official-style sequence YAML given to ``clip_manifest`` (its Config
+    ``sequence_config``) for every clip; None: each clip's own, if it has one.
     """
     known = set(instance.get_dynamic_partitions(CLIPS))
     new = [c for c in clips if c not in known]
@@ -199,7 +202,11 @@ def annotate_clips(
     if resources is None:
         resources = build_resources(data_root=data_root, storage_root=storage_root)
     run_config: dict = {"loggers": {"console": {"config": {"log_level": log_level}}}}
-    clip_config = dict(run_config, ops=_estimator_ops(per_clip, estimators)) if estimators else run_config
+    ops = _estimator_ops(per_clip, estimators) if estimators else {}
+    if sequence_config is not None and any(isinstance(a, dg.AssetsDefinition) and a.node_def.name == "clip_manifest"
+                                           for a in per_clip):
+        ops["clip_manifest"] = {"config": {"sequence_config": str(sequence_config)}}
+    clip_config = dict(run_config, ops=ops) if ops else run_config
     outcomes: list[Outcome] = []
     for clip in clips:
         run_assets = per_clip

@@ -7,7 +7,7 @@ Image names are ``<group>/<file>``: ``cam01/00001.jpg``, ``aria01/rgb/00001.jpg`
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 import numpy as np
 import pycolmap
@@ -19,7 +19,8 @@ from eh_core.calibration.sfm import SfmSettings, image_group, run_sfm
 from eh_core.calibration.vio import view_row
 from eh_core.scratch import scratch_dir
 from eh_core.cameras.colmap_lens import ColmapLens
-from eh_core.capture import ClipManifest, read_colmap_text, read_exo_intrinsics
+from eh_core.capture import CaptureFormatError, ClipManifest, read_colmap_text, read_exo_intrinsics
+from eh_core.capture.colmap_images import classify_images
 
 
 @dataclasses.dataclass(frozen=True)
@@ -131,18 +132,59 @@ def reconstruct(images, cameras, config: CameraPosesSettings, ego_frames: dict |
         return solve(work)
 
 
-def read_workplace(folder: Path, images: dict) -> Reconstruction:
-    """A solved ``colmap/workplace`` (text model) as a reconstruction; image names as in SfM."""
+def read_workplace(folder: Path, images: dict, settings: dict | None = None) -> Reconstruction:
+    """A solved ``colmap/workplace`` (text model) as a reconstruction, image names as in SfM.
+
+    Aria and exo images are told apart as the official code does
+    (``eh_core.capture.colmap_images``). ``settings``: the manifest's ``sequence_config``;
+    ``manual_exo_cameras`` take their pose from ``camNN.npy`` (COLMAP world -> camera, official
+    ``ExoCamera.__init__``), ``manual_intrinsics`` borrow the lens of another camera."""
+    settings = settings or {}
     model = read_colmap_text(folder)
-    T = {im.name: im.T_cam_world for im in model.images.values()}
-    cameras = {}
-    for im in model.images.values():
-        c = model.cameras[im.camera_id]
-        cameras.setdefault(image_group(im.name), c.lens)
+    roles = classify_images(model)
+    T, cameras = {}, {}
+    for image_id, im in model.images.items():
+        role = roles[image_id]
+        if role.kind == "unknown":
+            continue
+        T[role.name] = im.T_cam_world
+        cameras.setdefault(image_group(role.name), model.cameras[im.camera_id].lens)
+    first = min((int(PurePosixPath(n).stem) for n in images if PurePosixPath(n).stem.isdigit()), default=1)
+    for cam in settings.get("manual_exo_cameras", ()):
+        path = Path(folder) / f"{cam}.npy"
+        for name in [n for n in T if image_group(n) == cam]:
+            del T[name]  # the manual pose replaces the model's
+        T[f"{cam}/{frame_name(first)}"] = read_manual_pose(path)
+    for cam, donor in settings.get("manual_intrinsics", {}).items():
+        if donor not in cameras:
+            raise CaptureFormatError(Path(folder) / "cameras.txt", f"{cam} borrows the intrinsics of {donor} "
+                                     "(CALIBRATION.MANUAL_INTRINSICS_FROM_EXO_CAMERAS), which has no image here")
+        cameras[cam] = cameras[donor]
+    missing_lens = sorted({image_group(n) for n in T} - set(cameras))
+    if missing_lens:
+        raise CaptureFormatError(Path(folder), f"no intrinsics for {missing_lens[0]}: it has no image in the model; "
+                                 "name a donor in CALIBRATION.MANUAL_INTRINSICS_OF/FROM_EXO_CAMERAS")
     points = np.array([p.xyz for p in model.points3D.values()], dtype=np.float64).reshape(-1, 3)
     errors = np.array([p.error for p in model.points3D.values()], dtype=np.float64)
     return Reconstruction(T, cameras, points, float(errors.mean()) if errors.size else float("nan"),
                            sorted(set(images) - set(T)))
+
+
+def read_manual_pose(path: Path) -> np.ndarray:
+    """``colmap/workplace/camNN.npy``: (4, 4) or (3, 4) ``[R | t]`` COLMAP world -> camera (the
+    official code keeps ``[:3, :]``) -> (4, 4). CaptureFormatError naming the file otherwise."""
+    try:
+        array = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise CaptureFormatError(path, f"not a numpy array file: {exc}") from None
+    if array.shape not in ((4, 4), (3, 4)) or not np.all(np.isfinite(array)):
+        raise CaptureFormatError(path, f"expected a finite (4, 4) or (3, 4) [R | t], got shape {array.shape}")
+    T = np.eye(4)
+    T[:3, :] = array[:3, :]
+    R = T[:3, :3]
+    if np.abs(R @ R.T - np.eye(3)).max() > 1e-3 or np.linalg.det(R) <= 0:
+        raise CaptureFormatError(path, "the 3x3 block is not a rotation")
+    return T
 
 
 def exo_observations(model_dir: Path, point_ids: np.ndarray, merge_frames: bool = False) -> dict:

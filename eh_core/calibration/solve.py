@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 import numpy as np
 
@@ -163,7 +163,12 @@ def reconstruct_clip(inputs: Inputs, config: CameraPosesSettings, lap=lambda sta
     if inputs.source == "colmap_workplace":
         workplace = (Path(config.colmap_workplace_dir) if config.colmap_workplace_dir
                      else inputs.root / "colmap" / "workplace")
-        recon = read_workplace(workplace, inputs.images)
+        recon = read_workplace(workplace, inputs.images, inputs.manifest.sequence_config)
+        # A solved model holds the RGB frames it holds: align each device on all of them.
+        frames = set(int(f) for f in inputs.manifest.frames)
+        for d in inputs.devices:
+            inputs.ego_images[d] = sorted(f for f in (int(PurePosixPath(n).stem) for n in recon.T_cam_world
+                                                      if image_group(n) == f"{d}/rgb") if f in frames)
     else:
         recon = reconstruct(inputs.images, inputs.cameras, config,
                             ego_frames(inputs.root, inputs.manifest, inputs.ego) if inputs.localize else None, lap)

@@ -21,6 +21,12 @@ from eh_core.capture.errors import CaptureFormatError
 from eh_core.capture.images import check_image, list_frame_images
 from eh_core.capture.manifest import ClipManifest
 from eh_core.capture.mps import check_trajectory_header
+from eh_core.capture.sequence_config import (
+    SequenceConfig,
+    check_against_capture,
+    find_sequence_config,
+    read_sequence_config,
+)
 
 log = logging.getLogger(__name__)
 EXO_CAMERA = re.compile(r"^cam\d{2,}$")
@@ -233,7 +239,8 @@ def _check_required_frames(views: list[tuple[str, Path, list[int]]], required: l
     return list(required)
 
 
-def read_manifest(capture_dir: Path, clip: str | None = None, on_bad_image: str = "drop") -> ClipManifest:
+def read_manifest(capture_dir: Path, clip: str | None = None, on_bad_image: str = "drop",
+                  sequence_config: str | Path | None = None) -> ClipManifest:
     """Validate a capture folder and describe it as a ClipManifest (one row per view).
 
     ``clip`` is the partition key to record; default: ``metadata.json``'s ``clip`` or the
@@ -246,6 +253,10 @@ def read_manifest(capture_dir: Path, clip: str | None = None, on_bad_image: str 
     ``frames`` (every view, so all stages see the same frames) and the file is listed in
     ``bad_images``; a view left without any good image is still fatal. ``"fail"`` — the first
     bad images raise CaptureFormatError naming each of them.
+
+    ``sequence_config``: an official-style sequence YAML (``sequence_config.read_sequence_config``);
+    default: the one in the capture folder, if any. Its ``INVALID_ARIAS`` / ``INVALID_EXOS`` are
+    left out of the manifest (so out of every product); the rest is kept in ``sequence_config``.
     """
     if on_bad_image not in BAD_IMAGE_POLICIES:
         raise ValueError(f"on_bad_image must be one of {BAD_IMAGE_POLICIES}, got {on_bad_image!r}")
@@ -258,6 +269,8 @@ def read_manifest(capture_dir: Path, clip: str | None = None, on_bad_image: str 
     # A metadata.json is ours: its clips store the sensor orientation unless it says otherwise;
     # without one the capture is a release sequence, whose Aria images are upright.
     orientation = meta.get("aria_orientation", "sensor" if (capture / METADATA_FILE).exists() else "upright")
+    config_path = Path(sequence_config) if sequence_config is not None else find_sequence_config(capture)
+    settings = read_sequence_config(config_path) if config_path is not None else SequenceConfig()
     rows: list[dict] = []
     frame_sets: list[tuple[str, Path, list[int]]] = []
 
@@ -279,7 +292,8 @@ def read_manifest(capture_dir: Path, clip: str | None = None, on_bad_image: str 
         if not cams:
             raise CaptureFormatError(exo, "holds no camera folders (camNN)")
         for cam in cams:
-            add_view(cam.name, cam.name, "exo", "", cam / "images")
+            if cam.name not in settings.invalid_exos:  # official EgoExoScene: INVALID_EXOS skipped
+                add_view(cam.name, cam.name, "exo", "", cam / "images")
 
     ego = capture / "ego"
     devices: list[str] = []
@@ -288,9 +302,16 @@ def read_manifest(capture_dir: Path, clip: str | None = None, on_bad_image: str 
         if not arias:
             raise CaptureFormatError(ego, "holds no Aria device folders (ariaNN)")
         for aria in arias:
+            if aria.name in settings.invalid_arias:  # official EgoExoScene: INVALID_ARIAS skipped
+                continue
             devices.append(aria.name)
             for stream in STREAMS:
                 add_view(f"{aria.name}/{stream}", aria.name, "ego", stream, aria / "images" / stream)
+
+    check_against_capture(settings, [a.name for a in _sub_dirs(ego, EGO_DEVICE)] if ego.is_dir() else [],
+                          [c.name for c in _sub_dirs(exo, EXO_CAMERA)] if exo.is_dir() else [], capture / COLMAP_DIR)
+    if not rows:
+        raise CaptureFormatError(Path(settings.path or capture), "every device and camera is excluded")
 
     # Frames: with Aria devices, 1..N of the calib files (official ``AriaHuman.total_time``);
     # every view needs those frames, extra images are ignored with a warning. Exo only: the
@@ -347,9 +368,11 @@ def read_manifest(capture_dir: Path, clip: str | None = None, on_bad_image: str 
 
     fps = float(meta.get("fps", DEFAULT_FPS))
     wearers = meta.get("wearers")
-    if wearers is None:
-        wearers = {d: int(EGO_DEVICE.match(d).group(1)) - 1 for d in devices}
-    elif set(wearers) != set(devices):
+    if wearers is None:  # official EgoExoScene: person id = order among the valid Arias
+        wearers = {d: i for i, d in enumerate(devices)}
+    else:
+        wearers = {d: p for d, p in wearers.items() if d not in settings.invalid_arias}
+    if set(wearers) != set(devices):
         raise CaptureFormatError(
             capture / METADATA_FILE,
             f"wearers names devices {sorted(wearers)}, but ego/ holds {devices}",
@@ -385,6 +408,7 @@ def read_manifest(capture_dir: Path, clip: str | None = None, on_bad_image: str 
         simulated=list(meta.get("simulated", [])),
         bad_images=dict(sorted(bad.items())),
         extra_images=extra_images,
+        sequence_config=settings.to_dict(),
         aria_orientation=str(orientation),
     )
 

@@ -37,6 +37,8 @@ class ClipManifest(Product):
         simulated   names of inputs produced by a simulator (e.g. ``["detections", "keypoints2d"]``)
         extra_images  view -> number of images for frames the calib files do not have (ignored,
                     as the official code ignores them; ``read_manifest`` logs a warning)
+        sequence_config  the sequence's settings (``SequenceConfig.to_dict``: invalid_arias,
+                    invalid_exos, manual_exo_cameras, manual_intrinsics, anchor_ego_camera, ...)
         aria_orientation  how the Aria images are stored: ``"upright"`` (the release: the
                     sensor image turned 90 degrees clockwise) or ``"sensor"``; the calib files
                     always hold the sensor lens (``eh_core.cameras.orientation``)
@@ -68,6 +70,7 @@ class ClipManifest(Product):
     simulated: list
     bad_images: dict = dataclasses.field(default_factory=dict)
     extra_images: dict = dataclasses.field(default_factory=dict)
+    sequence_config: dict = dataclasses.field(default_factory=dict)
     aria_orientation: str = "sensor"
 
     @property

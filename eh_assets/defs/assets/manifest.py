@@ -22,6 +22,9 @@ class ClipManifestConfig(dg.Config):
     on_bad_image: str = Field("drop", description="drop: the frame is left out of every view (counted in "
                               "frames_dropped, each file named by the images_valid check, WARN); fail: the "
                               "asset fails naming the files (this project, issue 21)")
+    sequence_config: str | None = Field(None, description="an official-style sequence YAML (INVALID_ARIAS, "
+                                        "INVALID_EXOS, CALIBRATION.MANUAL_*, ANCHOR_EGO_CAMERA; "
+                                        "docs/capture-format.md); default: the *.yaml in the sequence folder")
 
 
 @clip_asset(code_version="2", kinds={"json"},
@@ -34,7 +37,7 @@ def clip_manifest(context: dg.AssetExecutionContext, config: ClipManifestConfig,
     Read from the capture folder under the data root (docs/capture-format.md); every image is
     checked cheaply (header, size, end marker) and a frame with a bad image is dropped."""
     manifest = read_manifest(data_root.capture_dir(context.partition_key), clip=context.partition_key,
-                             on_bad_image=config.on_bad_image)
+                             on_bad_image=config.on_bad_image, sequence_config=config.sequence_config)
     yield dg.Output(manifest, metadata=manifest_metadata(manifest))
     bad = manifest.bad_images
     listed = "\n".join(f"{path}: {problem}" for path, problem in list(bad.items())[:_MAX_LISTED])
@@ -74,6 +77,10 @@ def manifest_metadata(m: ClipManifest) -> dict[str, object]:
         "wearers": dg.MetadataValue.json({str(k): int(v) for k, v in m.wearers.items()}),
         "has_colmap": bool(m.has_colmap),
         "has_gt": bool(m.has_gt),
+        "aria_orientation": m.aria_orientation,
+        "excluded": dg.MetadataValue.json({"arias": list(m.sequence_config.get("invalid_arias", [])),
+                                           "exos": list(m.sequence_config.get("invalid_exos", []))}),
+        "extra_images": dg.MetadataValue.json({str(k): int(v) for k, v in m.extra_images.items()}),
         "capture": dg.MetadataValue.path(m.root),
         "view_table": markdown_table(("view", "kind", "stream", "size", "images", "folder"), rows),
     }
