@@ -15,7 +15,7 @@ from pathlib import Path, PurePosixPath
 
 import numpy as np
 
-from eh_core.calibration.alignment import Similarity, align_device
+from eh_core.calibration.alignment import AlignmentError, Similarity, align_device
 from eh_core.calibration.device_alignment import refine_device_alignment
 from eh_core.calibration.floor_points import PosedImage, floor_points
 from eh_core.calibration.ground_plane import (
@@ -33,6 +33,7 @@ from eh_core.calibration.reconstruction import (
     reconstruct,
     sfm_inputs,
 )
+from eh_core.calibration.release_alignment import agreement, file_alignments
 from eh_core.calibration.rig_ba import Observations, RigSolution, bundle_adjust_rig
 from eh_core.calibration.settings import CameraPosesError, CameraPosesSettings, check_settings, localization_config
 from eh_core.calibration.sfm import SfmError, image_group
@@ -40,6 +41,7 @@ from eh_core.calibration.vio import EgoDevice, read_ego_device, uses_mps
 from eh_core.camera_poses import MAX_PARAMS, STATIC_FRAME, CameraPoses
 from eh_core.cameras.transforms import invert_rigid, mean_pose
 from eh_core.capture import ClipManifest, read_manifest
+from eh_core.capture.alignment_files import COLMAP_FROM_ARIA, read_alignment_files
 
 UP = np.array([0.0, 0.0, 1.0])
 
@@ -68,6 +70,9 @@ class SolveReport:
     bundle_adjustment: dict = dataclasses.field(default_factory=dict)  # figures of the rig BA (empty: none)
     head_height_min_m: float = float("nan")  # lowest / highest head above the ground, any device and frame
     head_height_max_m: float = float("nan")
+    # colmap/workplace alignment files (release): {"used": True, "devices": device -> agreement
+    # figures of our own alignment (release_alignment.agreement), "our_alignment_error": str}
+    alignment_files: dict = dataclasses.field(default_factory=dict)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -161,8 +166,7 @@ def reconstruct_clip(inputs: Inputs, config: CameraPosesSettings, lap=lambda sta
     """Stage "reconstruct": the exo model (SfM with the RGB frames localized, or the workplace);
     raises SfmError naming the exo cameras without a pose (unless ``require_all_exo`` is off)."""
     if inputs.source == "colmap_workplace":
-        workplace = (Path(config.colmap_workplace_dir) if config.colmap_workplace_dir
-                     else inputs.root / "colmap" / "workplace")
+        workplace = _workplace(inputs, config)
         recon = read_workplace(workplace, inputs.images, inputs.manifest.sequence_config)
         # A solved model holds the RGB frames it holds: align each device on all of them.
         frames = set(int(f) for f in inputs.manifest.frames)
@@ -179,6 +183,30 @@ def reconstruct_clip(inputs: Inputs, config: CameraPosesSettings, lap=lambda sta
             f"({len(recon.T_cam_world)} of {len(inputs.images)} images have a pose); their poses would be unknown"
         )
     return recon
+
+
+def _workplace(inputs: Inputs, config: CameraPosesSettings) -> Path:
+    return Path(config.colmap_workplace_dir) if config.colmap_workplace_dir else inputs.root / "colmap" / "workplace"
+
+
+def align_with_files(inputs: Inputs, recon: Reconstruction, config: CameraPosesSettings) -> tuple[DeviceFits, dict]:
+    """``align_devices``, except where the workplace holds the release's alignment files
+    (``colmap_from_aria_transforms.pkl``): then each device's transform is the file's, and our own
+    alignment (when it succeeds) is measured against it (``release_alignment.agreement``)."""
+    files = read_alignment_files(_workplace(inputs, config)) if inputs.source == "colmap_workplace" else None
+    if files is None:
+        return align_devices(inputs, recon, config), {}
+    anchor = inputs.manifest.sequence_config.get("anchor_ego_camera", "aria01")
+    theirs = file_alignments(files, inputs.devices, anchor, _workplace(inputs, config) / COLMAP_FROM_ARIA)
+    try:
+        fits, failure = align_devices(inputs, recon, config), ""
+    except AlignmentError as exc:  # e.g. a model without Aria frames: the files alone align
+        empty = {d: [] for d in inputs.devices}
+        fits, failure = DeviceFits(dict(theirs), {d: 0 for d in inputs.devices}, empty, {}, {}), str(exc)
+    figures = {d: agreement(fits.S_vio_sfm[d], theirs[d], inputs.ego[d].T_vio_cam["rgb"][:, :3, 3])
+               for d in inputs.devices} if not failure else {}
+    return dataclasses.replace(fits, S_vio_sfm=dict(theirs)), {"used": True, "anchor": anchor, "devices": figures,
+                                                               "our_alignment_error": failure}
 
 
 def _missing_exo(inputs: Inputs, recon: Reconstruction) -> list:
@@ -428,7 +456,7 @@ def solve_camera_poses_with_report(
     recon = reconstruct_clip(inputs, config, watch.lap)
     missing_exo = _missing_exo(inputs, recon)  # before the rig BA, which keeps only cameras with observations
     watch.lap("localization" if inputs.localize else "sfm")
-    device_fits = align_devices(inputs, recon, config)
+    device_fits, alignment_files = align_with_files(inputs, recon, config)
     watch.lap("alignment")
     S_vio_sfm, ba_report = device_fits.S_vio_sfm, {}
     if recon.localizations is not None and config.rig_bundle_adjustment:
@@ -461,5 +489,6 @@ def solve_camera_poses_with_report(
         bundle_adjustment=ba_report,
         head_height_min_m=_finite_extreme(np.nanmin, world.head_check.heights),
         head_height_max_m=_finite_extreme(np.nanmax, world.head_check.heights),
+        alignment_files=alignment_files,
     )
     return product, report

@@ -53,7 +53,8 @@ def test_materialize_stores_poses_and_passes_checks(data_root, tmp_path):
     assert isinstance(stored, CameraPoses) and stored.source == "colmap_workplace"
     assert stored.ground_normal == [0.0, 0.0, 1.0]
     assert set(checks) == {"exo_reprojection_error", "exo_cameras_registered", "devices_aligned",
-                           "head_heights_plausible", "accuracy_against_gt"}
+                           "head_heights_plausible", "accuracy_against_gt", "alignment_files_agree"}
+    assert "not measured" in checks["alignment_files_agree"].metadata["result"].value  # no .pkl files
     assert all(c.passed for c in checks.values()), {k: c.description for k, c in checks.items()}
     accuracy = checks["accuracy_against_gt"].metadata
     assert accuracy["camera_position_error_m_median"].value <= 0.02  # the acceptance bar

@@ -26,6 +26,7 @@ CHECK_EXO_REGISTERED = "exo_cameras_registered"
 CHECK_DEVICES_ALIGNED = "devices_aligned"
 CHECK_HEAD_HEIGHTS = "head_heights_plausible"
 CHECK_ACCURACY = "accuracy_against_gt"
+CHECK_ALIGNMENT_FILES = "alignment_files_agree"
 
 
 _DEFAULTS = CameraPosesSettings()
@@ -131,6 +132,9 @@ _SPECS = [
                       "the fitted ground (ERROR: a wrong ground plane)"),
     dg.AssetCheckSpec(CHECK_ACCURACY, asset=ASSET, description="with gt/: rotation / position errors after a "
                       "rig similarity alignment and the ground's height error (WARN above the acceptance bars)"),
+    dg.AssetCheckSpec(CHECK_ALIGNMENT_FILES, asset=ASSET, description="where colmap/workplace holds the release's "
+                      "colmap_from_aria_transforms.pkl (used for the devices): how far our own alignment lands from "
+                      "it, metres of each device's RGB centres (WARN above 5 cm)"),
 ]
 
 
@@ -208,6 +212,26 @@ def _checks(poses: CameraPoses, report, config: CameraPosesConfig, manifest: Cli
         asset_key=ASSET, severity=dg.AssetCheckSeverity.ERROR, description=report.head_check_message,
         metadata={"head_height_median_m": _num(report.head_height_median_m)})
     yield _accuracy_check(poses, config, manifest)
+    yield _alignment_files_check(report)
+
+
+def _alignment_files_check(report) -> dg.AssetCheckResult:
+    from eh_core.calibration.release_alignment import AGREEMENT_POSITION_M
+
+    files = report.alignment_files
+    if not files:
+        return not_measured(CHECK_ALIGNMENT_FILES, "no alignment files in colmap/workplace", asset_key=ASSET)
+    figures = files["devices"]
+    if not figures:
+        return not_measured(CHECK_ALIGNMENT_FILES, f"files used; our own alignment failed: "
+                            f"{files['our_alignment_error']}", asset_key=ASSET)
+    worst = max(f["position_error_m_max"] for f in figures.values())
+    return bar_check(
+        CHECK_ALIGNMENT_FILES, Bar("position_error_m_max", _num(worst), "<=", AGREEMENT_POSITION_M),
+        asset_key=ASSET, severity=dg.AssetCheckSeverity.WARN,
+        description=f"devices aligned by the release's files (anchor {files['anchor']}); ours lands "
+                    f"{worst * 100:.1f} cm from them at worst",
+        metadata={f"{d}_{k}": _num(v) for d, f in figures.items() for k, v in f.items()})
 
 
 def _accuracy_check(poses: CameraPoses, config: CameraPosesConfig, manifest: ClipManifest) -> dg.AssetCheckResult:
