@@ -13,7 +13,6 @@ containers, numbers and numpy arrays.
 
 from __future__ import annotations
 
-import io
 import pickle
 import re
 from pathlib import Path
@@ -22,30 +21,19 @@ import numpy as np
 
 from eh_core.capture._textio import atomic_write_bytes
 from eh_core.capture.errors import CaptureFormatError
+from eh_core.capture.safe_pickle import load_pickle
 
 COLMAP_FROM_ARIA = "colmap_from_aria_transforms.pkl"
 ARIA_FROM_COLMAP = "aria_from_colmap_transforms.pkl"
 _DEVICE = re.compile(r"^aria\d{2,}$")
-_ALLOWED = {
-    ("numpy.core.multiarray", "_reconstruct"), ("numpy._core.multiarray", "_reconstruct"),
-    ("numpy", "ndarray"), ("numpy", "dtype"), ("numpy.core.multiarray", "scalar"),
-    ("numpy._core.multiarray", "scalar"), ("collections", "OrderedDict"),
-}
 # Two files that disagree by more than this (max |A @ B - I|) are not each other's inverse;
 # float64 round trips of a similarity of scale ~1..100 stay below 1e-9.
 INVERSE_TOLERANCE = 1e-6
 
 
-class _SafeUnpickler(pickle.Unpickler):
-    def find_class(self, module: str, name: str):
-        if (module, name) in _ALLOWED:
-            return super().find_class(module, name)
-        raise pickle.UnpicklingError(f"refusing to load {module}.{name} (only dicts of numpy arrays are read)")
-
-
 def _read(path: Path) -> dict[str, np.ndarray]:
     try:
-        data = _SafeUnpickler(io.BytesIO(path.read_bytes())).load()
+        data = load_pickle(path.read_bytes())
     except OSError as exc:
         raise CaptureFormatError(path, f"cannot read: {exc.strerror}") from None
     except Exception as exc:  # any unpickling problem: truncated, foreign classes, not a pickle
