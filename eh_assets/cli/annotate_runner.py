@@ -34,7 +34,8 @@ class Outcome:
 
     asset: str
     clip: str
-    # assets: "materialized", "failed", "skipped" (upstream failed);
+    # assets: "materialized", "failed", "skipped" (upstream failed), "absent" (an optional
+    # product the clip has no input for, e.g. release_annotations without processed_data);
     # checks: "passed", "warned" (failed at WARN severity: reported, not a failure), "failed"
     status: str
     figures: dict[str, float | int | str]
@@ -44,7 +45,7 @@ class Outcome:
 
     @property
     def ok(self) -> bool:
-        return self.status in ("materialized", "passed", "warned")
+        return self.status in ("materialized", "passed", "warned", "absent")
 
 
 def _group(assets: Sequence[object], group: str) -> list[dg.AssetsDefinition]:
@@ -308,6 +309,7 @@ def _outcomes(result: dg.ExecuteInProcessResult, assets: list[dg.AssetsDefinitio
         for e in result.get_asset_materialization_events()
     }
     failed_steps = {e.step_key: _root_message(e.step_failure_data.error) for e in result.get_step_failure_events()}
+    succeeded = {e.step_key for e in result.get_step_success_events()}
     checks = {e.asset_check_key: e for e in result.get_asset_check_evaluations()}
     out: list[Outcome] = []
     for a in assets:
@@ -318,6 +320,8 @@ def _outcomes(result: dg.ExecuteInProcessResult, assets: list[dg.AssetsDefinitio
                 out.append(Outcome(name, clip, "materialized", _figures(materialized[key])))
             elif step_error is not None:
                 out.append(Outcome(name, clip, "failed", {}, step_error))
+            elif a.node_def.name in succeeded:  # ran, and its output is optional
+                out.append(Outcome(name, clip, "absent", {}, "no output: nothing to read for this clip"))
             else:
                 out.append(Outcome(name, clip, "skipped", {}, "not run: an upstream asset failed"))
         for ck in sorted(a.check_keys, key=lambda k: k.to_user_string()):

@@ -19,18 +19,24 @@ def annotation(
         Path | None, typer.Option(help="Where products are. Default: $EH_STORAGE_ROOT, else .dagster/storage.")
     ] = None,
     clip: Annotated[str | None, typer.Option(help="Partition key. Default: metadata.json's clip, else the folder name.")] = None,
+    against: Annotated[str, typer.Option(help="gt: the clip's gt/; release: the release's own annotations "
+                                         "(processed_data), same keys, no gt/ needed.")] = "gt",
 ) -> None:
-    """Compare the clip's stored products (camera_poses, boxes_2d, ...) with its gt/."""
+    """Compare the clip's stored products (camera_poses, boxes_2d, ...) with its gt/ or with the
+    release's own annotations (--against release)."""
     from eh_assets.defs.io_manager import read_product
     from eh_assets.paths import resolve_cli_path
     from eh_assets.defs.resources import storage_resource
     from eh_core.capture import CaptureFormatError, read_manifest
-    from eh_core.evaluation import evaluate_annotation
+    from eh_core.evaluation import AGAINST, evaluate_annotation
 
+    if against not in AGAINST:
+        typer.echo(f"error: --against must be one of {', '.join(AGAINST)}, got {against!r}", err=True)
+        raise typer.Exit(2)
     try:
         key = clip or read_manifest(clip_dir).clip
         root = resolve_cli_path(storage_root) if storage_root is not None else storage_resource().resolved()
-        result = evaluate_annotation(Path(clip_dir), root, key, reader=read_product)
+        result = evaluate_annotation(Path(clip_dir), root, key, reader=read_product, against=against)
     except (CaptureFormatError, FileNotFoundError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None

@@ -12,7 +12,7 @@ from eh_core.capture.groundtruth import GTBoxes2D, read_product_file
 MATCH_MIN_IOU = 0.1  # a GT box and an estimate overlapping less than this are not a pair
 
 
-def evaluate_boxes(boxes: Boxes2D, gt_capture_dir: Path) -> dict[str, float]:
+def evaluate_boxes(boxes: Boxes2D, gt_capture_dir: Path, truth: tuple | None = None) -> dict[str, float]:
     """Per view and frame, GT boxes with a visible silhouette (``box_visible`` finite) are matched
     to the estimated boxes marked ``visible`` by Hungarian on IoU (pairs >= 0.1).
 
@@ -20,13 +20,19 @@ def evaluate_boxes(boxes: Boxes2D, gt_capture_dir: Path) -> dict[str, float]:
     person ids agree), ``box_recall`` (pairs / visible GT boxes), ``box_precision`` (pairs /
     estimated boxes), ``box_iou_mean_refined`` (pairs whose estimate was refined by a
     detection), ``box_gt_count``, ``box_estimated_count``. NaN when there is no pair.
+    ``truth``: (view (M,), frame (M,), person (M,), box (M, 4)) instead of ``gt/`` (e.g. the
+    release's ``processed_data/bboxes``, ``eh_core.evaluation.release``).
     """
-    gt = read_product_file(Path(gt_capture_dir) / "gt" / "boxes2d.parquet", GTBoxes2D)
+    if truth is None:
+        gt = read_product_file(Path(gt_capture_dir) / "gt" / "boxes2d.parquet", GTBoxes2D)
+        truth = (gt.view, gt.frame, gt.person_id, gt.box_visible)
+    t_view, t_frame, t_person, t_box = (np.asarray(a) for a in truth)
+    t_box = t_box.astype(np.float64).reshape(-1, 4)
     est = boxes.select(np.asarray(boxes.visible, bool))
-    gt_ok = np.all(np.isfinite(gt.box_visible), axis=1)
+    gt_ok = np.all(np.isfinite(t_box), axis=1)
     gt_groups: dict[tuple[str, int], list[int]] = {}
     for i in np.flatnonzero(gt_ok):
-        gt_groups.setdefault((str(gt.view[i]), int(gt.frame[i])), []).append(i)
+        gt_groups.setdefault((str(t_view[i]), int(t_frame[i])), []).append(i)
     est_groups: dict[tuple[str, int], list[int]] = {}
     for i, key in enumerate(zip(est.view.tolist(), est.frame.tolist())):
         est_groups.setdefault((str(key[0]), int(key[1])), []).append(i)
@@ -35,9 +41,9 @@ def evaluate_boxes(boxes: Boxes2D, gt_capture_dir: Path) -> dict[str, float]:
     for key, gi in gt_groups.items():
         ei = np.asarray(est_groups.get(key, []), dtype=np.int64)
         gi_arr = np.asarray(gi)
-        a, b, iou = match_boxes(gt.box_visible[gi_arr].astype(np.float64), est_boxes[ei], MATCH_MIN_IOU)
+        a, b, iou = match_boxes(t_box[gi_arr], est_boxes[ei], MATCH_MIN_IOU)
         ious.append(iou)
-        same_id.append(gt.person_id[gi_arr[a]] == est.person[ei[b]])
+        same_id.append(t_person[gi_arr[a]] == est.person[ei[b]])
         refined.append(est.matched[ei[b]])
     iou_all = np.concatenate(ious) if ious else np.zeros(0)
     ids = np.concatenate(same_id) if same_id else np.zeros(0, bool)

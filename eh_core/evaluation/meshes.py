@@ -62,9 +62,11 @@ def _default_body(model: str):
     return AnnyBody()
 
 
-def evaluate_meshes(meshes, gt_capture_dir: Path, world_to_gt=None, body=None) -> dict[str, float]:
+def evaluate_meshes(meshes, gt_capture_dir: Path, world_to_gt=None, body=None, truth: tuple | None = None) -> dict[str, float]:
     """The mesh keys of ``eh eval annotation`` (module docstring). ``body``: the BodyModel the
-    product was fitted with (default: a new AnnyBody for an Anny fit; none for another model)."""
+    product was fitted with (default: a new AnnyBody for an Anny fit; none for another model).
+    ``truth``: (person, frame, joints (M, 17, 3)) instead of ``gt/`` — only ``mesh_mpjpe_m`` is
+    measured then (no reference mesh: ``mesh_pve_m`` / ``mesh_chamfer_m`` NaN)."""
     from eh_core.meshes import mesh_vertices
 
     gt_capture_dir = Path(gt_capture_dir)
@@ -75,9 +77,11 @@ def evaluate_meshes(meshes, gt_capture_dir: Path, world_to_gt=None, body=None) -
            "mesh_persons_fitted": float(len(meshes.persons())), "mesh_persons_skipped": float(len(meshes.skipped))}
     if not valid.any():
         return out
-    err = joint_errors_m(to_gt(meshes.joints[valid]), meshes.person[valid], meshes.frame[valid], gt_capture_dir)
+    err = joint_errors_m(to_gt(meshes.joints[valid]), meshes.person[valid], meshes.frame[valid], gt_capture_dir, truth)
     finite = err[np.isfinite(err)]
     out["mesh_mpjpe_m"] = float(finite.mean()) if finite.size else nan
+    if truth is not None:
+        return out
     body = body if body is not None else _default_body(meshes.model)
     if body is None:
         return out

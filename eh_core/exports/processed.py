@@ -23,9 +23,11 @@ Layouts (details and what differs from the release in ``docs/exports.md``):
 * pose2d dict: the bbox dict plus ``keypoints`` (17, 3) ``x, y, score``; every ``poses_2d`` row
   of the view (dropped ones too, as the official list keeps dummy poses), NaN -> 0.
 * Ego views: the official 2D results are in the upright "human" frame (the Aria image rotated
-  90 deg clockwise): ``x_h = W - y, y_h = x`` (inverse of ``AriaCamera.get_rotated_pose2d``,
-  ``egohumans/lib/datasets/aria_camera.py``); ours are in the image's own frame, so ego boxes
-  and keypoints are rotated on export (and back by :func:`read_processed_data`).
+  90 deg clockwise): ``x_h = W - y, y_h = x`` with ``W`` the upright image's width, i.e. the
+  sensor image's height (inverse of ``AriaCamera.get_rotated_pose2d``,
+  ``egohumans/lib/datasets/aria_camera.py``). A capture storing the sensor orientation has its
+  ego boxes and keypoints rotated on export (and back by :func:`read_processed_data`); an
+  upright capture (the release layout) is in that frame already and is written as it is.
 * poses3d / refine_poses3d: ``[:, :3]`` the joint (world metres, our world: z up), ``[:, 3]``
   1 where valid (poses3d: triangulated; refined: not NaN), else the row is zeros (official).
 * smpl dict: ``global_orient`` (3,), ``transl`` (3,), ``body_pose`` (3K,), ``betas`` (S,),
@@ -81,6 +83,17 @@ def from_human_frame(xy: np.ndarray, width: int) -> np.ndarray:
     return out
 
 
+def human_frame_width(manifest: ClipManifest, view: str) -> int:
+    """``W`` of :func:`to_human_frame` for a sensor-oriented view: the upright image's width,
+    which is the stored (sensor) image's height."""
+    return int(manifest.height[list(map(str, manifest.view)).index(view)])
+
+
+def _rotated(manifest: ClipManifest, camera: str) -> bool:
+    """Whether a view's 2D is turned to the human frame: ego views of a sensor-oriented capture."""
+    return camera.startswith("aria") and manifest.aria_orientation == "sensor"
+
+
 def _box_to_human(box: np.ndarray, width: int) -> np.ndarray:
     corners = to_human_frame(np.asarray(box, dtype=float).reshape(2, 2), width)
     return np.concatenate([corners.min(axis=0), corners.max(axis=0)])
@@ -114,14 +127,14 @@ def write_processed_data(out_dir: str | Path, manifest: ClipManifest, boxes: Box
     -> (T, V, 3) for ``meshes.rows(person)`` (the body model's vertices); without ``meshes`` the
     ``smpl`` folder is left out. Summary: files per folder."""
     names = human_names(manifest)
-    sizes = {str(v): int(w) for v, w in zip(manifest.view, manifest.width)}
+    sizes = {str(v): human_frame_width(manifest, str(v)) for v in manifest.view}
     frames = [int(f) for f in manifest.frames]
     counts = dict.fromkeys(SUBDIRS, 0)
     with staged_dir(out_dir) as tmp:
         root = tmp / "processed_data"
         for view in (str(v) for v in manifest.view):
             camera, mode = camera_and_mode(view)
-            ego = camera.startswith("aria")
+            ego = _rotated(manifest, camera)
             vb = np.flatnonzero((boxes.view == view) & boxes.visible)
             vp = np.flatnonzero(poses2d.view == view)
             for frame in frames:
@@ -187,12 +200,12 @@ def read_processed_data(processed_dir: str | Path, manifest: ClipManifest) -> di
     """
     root = Path(processed_dir)
     ids = {name: p for p, name in human_names(manifest).items()}
-    sizes = {str(v): int(w) for v, w in zip(manifest.view, manifest.width)}
+    sizes = {str(v): human_frame_width(manifest, str(v)) for v in manifest.view}
     person = lambda item_or_name: ids[item_or_name] if isinstance(item_or_name, str) else item_or_name  # noqa: E731
     out: dict[str, dict] = {k: {} for k in SUBDIRS}
     for view in (str(v) for v in manifest.view):
         camera, mode = camera_and_mode(view)
-        ego = camera.startswith("aria")
+        ego = _rotated(manifest, camera)
         for frame in manifest.frames:
             items = np.load(root / "bboxes" / camera / mode / f"{int(frame):05d}.npy", allow_pickle=True).tolist()
             out["bboxes"][(view, int(frame))] = [
