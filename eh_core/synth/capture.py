@@ -47,6 +47,7 @@ from eh_core.synth.estimators import (
     simulate_detections,
     simulate_keypoints,
 )
+from eh_core.synth.release_layout import LAYOUTS, upright_ground_truth, write_release_files
 from eh_core.synth.render import Renderer, camera_rays
 from eh_core.synth.rig import ARIA_STREAMS, aria_rig, place_exo_cameras, size_preset
 from eh_core.synth.scene import SceneSettings, build_scene
@@ -118,24 +119,31 @@ def synthesize(
     exo: int = 6,
     size: str = "sample",
     split: str = "train",
+    layout: str = "ours",
 ) -> Path:
     """Write a synthetic capture to ``out_dir`` (replaced if present); returns its path.
 
     Deterministic: the same arguments give the same bytes. ``scene`` is one of
     ``eh_core.synth.people.SCENES``; 2-4 ``people`` (each wears Aria glasses), 4-15 ``exo``
     cameras, ``size`` a preset of ``eh_core.synth.rig.SIZE_PRESETS``, ``split`` train | test.
+    ``layout``: ``ours`` (sensor-oriented Aria images, MPS, exo intrinsics) or ``release`` (the
+    EgoHumans release's layout: ``eh_core.synth.release_layout``).
     """
     from eh_core.synth.people import SCENES, simulate_people
 
     if scene not in SCENES:
         raise ValueError(f"unknown scene {scene!r}; expected one of {SCENES}")
     _check_arguments(frames, people, exo, size, split)
+    if layout not in LAYOUTS:
+        raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
     stats = CaptureStats()
     with stats.stage("people"):
         motions = simulate_people(scene, people, frames, FPS, seed, area_size_m=AREA_SIZE_M)
     arguments = dict(scene=scene, seed=seed, frames=frames, people=people, exo=exo, size=size, split=split)
+    if layout != "ours":  # the arguments of our-layout clips stay as they were (same bytes)
+        arguments["layout"] = layout
     return write_capture(out_dir, scene, seed, motions, exo=exo, size=size, split=split,
-                         arguments=arguments, stats=stats)
+                         arguments=arguments, stats=stats, layout=layout)
 
 
 def _check_arguments(frames: int, people: int, exo: int, size: str, split: str) -> None:
@@ -164,8 +172,10 @@ def write_capture(
     detector: DetectorParams = DetectorParams(),
     keypoints: KeypointParams = KeypointParams(),
     vio: VioParams = VioParams(),
+    layout: str = "ours",
 ) -> Path:
     """Render and write a capture of the given people (``PersonMotion`` records, any source)."""
+    release = layout == "release"
     stats = stats if stats is not None else CaptureStats()
     num_frames = len(motions[0].vertices)
     _check_arguments(num_frames, len(motions), exo, size, split)
@@ -190,29 +200,36 @@ def write_capture(
             ]
             views = _views(renderer, exo_cams, rigs, gain_rng)
             for cam in exo_cams:
-                write_exo_intrinsics(root, cam.name, cam.model)
+                if not release:  # the release has no exo intrinsics files
+                    write_exo_intrinsics(root, cam.name, cam.model)
 
         rows, ego_pose_rows = _render_frames(root, renderer, views, rigs, motions, looks, faces, frames,
-                                             preset.jpeg_quality, stats)
+                                             preset.jpeg_quality, stats, upright=release)
 
         with stats.stage("vio"):
             vio_tracks = []
             for rig, motion, seq in zip(rigs, motions, vio_seq.spawn(len(rigs))):
                 T_world_device = rig.T_world_device(np.asarray(motion.T_world_head, dtype=np.float64))
                 track = simulate_vio(T_world_device, FPS, np.random.default_rng(seq), vio)
-                write_aria_device(root, rig, frames, timestamps_us, track.T_vio_device)
+                write_aria_device(root, rig, frames, timestamps_us, track.T_vio_device, mps=not release)
                 vio_tracks.append((T_world_device, track))
 
         with stats.stage("tables"):
             gt = _ground_truth(views, rigs, motions, looks, faces, frames, timestamps_us,
                                ego_pose_rows, vio_tracks, rows, vio)
+            if release:
+                gt = upright_ground_truth(gt)
+                write_release_files(root, gt, slugify(Path(out_dir).name), seed)
             write_ground_truth(root, gt)
-            view_sizes = {v.name: (v.model.width, v.model.height) for v in views}
+            view_sizes = {str(v): (int(w), int(h)) for v, w, h in zip(gt.cameras.view, gt.cameras.width,
+                                                                      gt.cameras.height)}
             detections, _ = simulate_detections(gt.boxes2d, view_sizes, frames, det_rng, detector)
             kps, _ = simulate_keypoints(gt.boxes2d, gt.joints2d, kp_rng, keypoints)
             write_estimates(root, detections, kps)
-            write_json(root / "metadata.json", _metadata(out_dir, scene, split, rigs, motions, preset,
-                                                          arguments, detector, keypoints, vio))
+            meta = _metadata(out_dir, scene, split, rigs, motions, preset, arguments, detector, keypoints, vio)
+            if release:
+                meta["aria_orientation"] = "upright"
+            write_json(root / "metadata.json", meta)
     return Path(out_dir)
 
 
@@ -233,7 +250,7 @@ def _views(renderer: Renderer, exo_cams, rigs, gain_rng: np.random.Generator) ->
     return views
 
 
-def _render_frames(root, renderer, views, rigs, motions, looks, faces, frames, quality, stats):
+def _render_frames(root, renderer, views, rigs, motions, looks, faces, frames, quality, stats, upright=False):
     """Render, annotate and write every view of every frame.
 
     Returns the GT 2D rows (dicts, see ``annotate_view``) and the ego camera poses
@@ -267,7 +284,10 @@ def _render_frames(root, renderer, views, rigs, motions, looks, faces, frames, q
                                       joints, exclude=view.wearer)
                 stats.rays += int(view.rays.valid.sum())
             with stats.stage("encode"):
-                stats.image_bytes += write_jpeg(path, out.image, quality)
+                image = out.image
+                if upright and view.kind == "ego":  # the release stores Aria images upright
+                    image = np.ascontiguousarray(np.rot90(image, k=-1))  # 90 degrees clockwise
+                stats.image_bytes += write_jpeg(path, image, quality)
                 stats.images += 1
     return rows, ego_pose_rows
 

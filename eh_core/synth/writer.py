@@ -82,8 +82,10 @@ def write_aria_device(
     frames: list[int],
     timestamps_us: np.ndarray,
     T_vio_device: np.ndarray,
+    mps: bool = True,
 ) -> None:
-    """Per-frame calib files, MPS trajectory and online calibration of one device.
+    """Per-frame calib files, MPS trajectory and online calibration of one device (``mps``
+    False: calib files only, as in the release).
 
     T_vio_device  (T, 4, 4) the simulated VIO poses (device -> this device's VIO world)
     The calibrations are those of the written images (the preset resolution).
@@ -98,6 +100,8 @@ def write_aria_device(
             device_dir / "calib" / f"{frame_name(frame)}.txt",
             AriaFrameCalib(**streams, device=rig.device),
         )
+    if not mps:
+        return
     mps = device_dir / "mps"
     write_mps_trajectory(mps / "closed_loop_trajectory.csv", timestamps_us, T_vio_device)
     cameras = [
