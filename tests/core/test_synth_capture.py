@@ -406,16 +406,26 @@ SAMPLES = Path(__file__).resolve().parents[2] / "data_samples"
 
 
 @pytest.mark.parametrize(
-    "name, scene, split",
-    [("tagging_s01", "tagging", "train"), ("fencing_s02", "fencing", "test")],
+    "name, scene, split, layout",
+    [("tagging_s01", "tagging", "train", "release"), ("fencing_s02", "fencing", "test", "ours")],
 )
-def test_committed_sample_clips_meet_their_spec(name, scene, split):
+def test_committed_sample_clips_meet_their_spec(name, scene, split, layout):
+    """One sample clip in each layout (docs/capture-format.md): tagging_s01 as the release is laid
+    out (upright Aria images, COLMAP model, alignment files, processed_data, sequence YAML),
+    fencing_s02 in ours (sensor-oriented images, MPS)."""
     clip = SAMPLES / name
     manifest = read_manifest(clip)
     assert (manifest.clip, manifest.scene, manifest.split) == (name, scene, split)
     assert len(manifest.ego_devices) >= 3 and len(manifest.exo_cameras) >= 6
-    assert len(manifest.frames) >= 60 and manifest.has_gt and manifest.has_mps == manifest.ego_devices
+    assert len(manifest.frames) >= 60 and manifest.has_gt
+    if layout == "release":
+        assert manifest.aria_orientation == "upright" and manifest.has_mps == [] and manifest.has_colmap
+        assert (clip / "processed_data").is_dir() and (clip / f"{name}.yaml").is_file()
+        assert (clip / "colmap" / "workplace" / "colmap_from_aria_transforms.pkl").is_file()
+    else:
+        assert manifest.aria_orientation == "sensor" and manifest.has_mps == manifest.ego_devices
     meta = json.loads((clip / "metadata.json").read_text())
+    assert meta["generator"]["arguments"].get("layout", "ours") == layout
     # Made by `eh synth` with the arguments recorded in docs/synth.md and data_samples/README.md.
     assert meta["generator"]["arguments"]["size"] == "sample"
     assert meta["generator"]["arguments"]["seed"] == int(name[-2:])
