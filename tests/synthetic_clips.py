@@ -37,6 +37,15 @@ def synthetic_clip_dir() -> Path:
     return synthesize(folder / "tiny", "tagging", 0, frames=20, people=2, exo=4, size="tiny")
 
 
+@functools.cache
+def mps_clip_dir() -> Path:
+    """A synthetic clip in our layout, with MPS output (tagging_s01 is in the release layout,
+    which has none): the tiny clip of ``synthetic_clip_dir``'s fallback, made once per session."""
+    folder = Path(tempfile.mkdtemp(prefix="eh-camera-poses-mps-"))
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)
+    return synthesize(folder / "tiny", "tagging", 0, frames=20, people=2, exo=4, size="tiny")
+
+
 def workplace_from_gt(clip: Path, out: Path, S_sfm_world: Similarity, drop: tuple[str, ...] = (),
                       ego_step: int = 2, floor_points: int = 400, seed: int = 0) -> Path:
     """A COLMAP text model made from gt/ in an arbitrary similarity frame (as SfM would give):

@@ -18,7 +18,7 @@ from eh_core.capture.groundtruth import read_ground_truth
 from eh_core.evaluation.camera_poses import KEYS, camera_pose_errors, evaluate_camera_poses
 from eh_core.products import ProductSchemaError
 
-from synthetic_clips import S_RANDOM, synthetic_clip_dir, workplace_from_gt
+from synthetic_clips import S_RANDOM, mps_clip_dir, synthetic_clip_dir, workplace_from_gt
 
 
 @pytest.fixture(scope="module")
@@ -104,6 +104,8 @@ def test_evaluator_is_zero_for_the_oracle_and_sees_a_bad_camera(clip, oracle):
 # --------------------------------------------------------------------------- solver: workplace
 @pytest.mark.parametrize("vio_source", ["calib", "mps"])
 def test_solve_from_workplace_recovers_ground_truth(clip, tmp_path, vio_source):
+    if vio_source == "mps":  # tagging_s01 is in the release layout, which has no MPS output
+        clip = mps_clip_dir()
     workplace = workplace_from_gt(clip, tmp_path / "workplace", S_RANDOM)
     config = CameraPosesSettings(colmap_workplace_dir=str(workplace), vio_source=vio_source)
     poses, report = solve_camera_poses_with_report(clip, config)

@@ -102,3 +102,23 @@ def test_release_evaluation_covers_every_evaluator():
     from eh_core.evaluation.release import PRODUCT_ORDER
 
     assert tuple(evaluators()) == PRODUCT_ORDER
+
+
+def test_against_release_reproduces_the_gt_figures_on_the_release_sample_clip():
+    """tagging_s01 (release layout): its processed_data is made from its gt/, so our products
+    score the same against both (2D exactly; 3D through different world maps: the rig alignment
+    to gt, the anchor's VIO transform to the release)."""
+    from annotation_products import CLIP, sample_products
+
+    from eh_core.evaluation import evaluate_products
+    from eh_core.evaluation.release import evaluate_against_release
+
+    products = sample_products(CLIP)
+    products.pop("clip_manifest")
+    gt = evaluate_products(CLIP, products)
+    release = evaluate_against_release(products, read_release_annotations(CLIP, read_manifest(CLIP)))
+    assert set(release) == set(gt)
+    for key in ("box_iou_mean", "box_id_accuracy", "box_recall", "box_precision", "keypoint2d_error_px_mean"):
+        assert release[key] == pytest.approx(gt[key], rel=1e-9), key
+    assert abs(release["mpjpe_refined_m"] - gt["mpjpe_refined_m"]) < 1e-3
+    assert np.isnan(release["camera_rotation_error_deg_median"])  # not in processed_data

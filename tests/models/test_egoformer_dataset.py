@@ -87,10 +87,14 @@ def test_upright_frame_points_down_and_bev_peaks_at_the_root_bin(dataset, produc
     for i, r in enumerate(dataset.records):
         down_cam = poses.posed_camera(r.view, r.frame).R @ -normal
         down_up = turn_rotation(r.turns) @ down_cam
-        # Sensor-orientation Aria RGB (image x points down) needs a quarter turn: in the upright
-        # frame, world down seen in the image plane is within 45 deg of +y (the head's roll and
-        # pitch stay below that), which in the raw camera frame it is not.
-        assert down_up[1] >= abs(down_up[0]) and not down_cam[1] >= abs(down_cam[0])
+        # In the upright frame, world down seen in the image plane is within 45 deg of +y (the
+        # head's roll and pitch stay below that). Sensor-orientation Aria RGB (image x points down)
+        # needs a quarter turn for it; RGB stored upright (the release layout) needs none.
+        assert down_up[1] >= abs(down_up[0])
+        if products["clip_manifest"].aria_orientation == "sensor":
+            assert not down_cam[1] >= abs(down_cam[0])
+        else:
+            assert r.turns == 0
         sample = dataset[i]
         root_up = turn_rotation(r.turns) @ r.root_cam
         np.testing.assert_allclose(sample["root_cam"].numpy(), root_up, atol=1e-5)  # float32 of metres
