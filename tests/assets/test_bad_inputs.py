@@ -423,10 +423,11 @@ def _status(home: Path) -> list[tuple[str, dg.DagsterRunStatus]]:
 
 
 def test_a_killed_annotate_run_is_failed_at_the_next_start_and_its_scratch_removed(tmp_path):
-    """A real `eh annotate` (camera_poses by SfM on the sample clip) SIGKILLed while SfM works."""
+    """A real `eh annotate` (camera_poses by SfM on the sample clip) SIGKILLed while SfM works
+    (fencing_s02: tagging_s01 is in the release layout, whose COLMAP model needs no SfM)."""
     home, storage = tmp_path / "home", tmp_path / "storage"
     env = {**os.environ, "DAGSTER_HOME": str(home), "EH_STORAGE_ROOT": str(storage), "PYTHONPATH": str(PROJECT_ROOT)}
-    command = [sys.executable, "-m", "eh_assets.cli", "annotate", str(DATA_SAMPLES), "--clip", "tagging_s01",
+    command = [sys.executable, "-m", "eh_assets.cli", "annotate", str(DATA_SAMPLES), "--clip", "fencing_s02",
                "--asset", "camera_poses"]
     proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     scratch = storage / SCRATCH_FOLDER
@@ -444,11 +445,11 @@ def test_a_killed_annotate_run_is_failed_at_the_next_start_and_its_scratch_remov
     ((run_id, status),) = _status(home)
     assert status == dg.DagsterRunStatus.STARTED  # what Dagster alone would show forever
     with dg.DagsterInstance.from_config(str(home)) as instance:
-        assert _clips_with_active_runs(instance, ["tagging_s01"]) == {"tagging_s01"}  # busy, so far
+        assert _clips_with_active_runs(instance, ["fencing_s02"]) == {"fencing_s02"}  # busy, so far
         assert instance.get_run_by_id(run_id).tags[HOST_TAG] == host_tags()[HOST_TAG]
     before = tree_digest(storage / "clip_manifest")
     result = subprocess.run([sys.executable, "-m", "eh_assets.cli", "annotate", str(DATA_SAMPLES), "--clip",
-                             "tagging_s01", "--asset", "clip_manifest"], env=env, capture_output=True, text=True,
+                             "fencing_s02", "--asset", "clip_manifest"], env=env, capture_output=True, text=True,
                             timeout=600)
     assert result.returncode == 0, result.stdout + result.stderr
     assert f"note: run {run_id} was left STARTED by a process that is gone; marked failed" in result.stdout
@@ -456,10 +457,10 @@ def test_a_killed_annotate_run_is_failed_at_the_next_start_and_its_scratch_remov
     statuses = dict(_status(home))
     assert statuses[run_id] == dg.DagsterRunStatus.FAILURE
     with dg.DagsterInstance.from_config(str(home)) as instance:
-        assert _clips_with_active_runs(instance, ["tagging_s01"]) == set()  # the schedule takes it again
+        assert _clips_with_active_runs(instance, ["fencing_s02"]) == set()  # the schedule takes it again
         (failure,) = instance.all_logs(run_id, of_type=dg.DagsterEventType.RUN_FAILURE)
         assert f"process {proc.pid} on {host_tags()[HOST_TAG]} is gone (killed?)" in failure.dagster_event.message
-    assert set(tree_digest(storage / "clip_manifest")) == set(before) | {"tagging_s01.parquet"}
+    assert set(tree_digest(storage / "clip_manifest")) == set(before) | {"fencing_s02.parquet"}
 
 
 def test_only_runs_whose_process_is_gone_are_failed_and_an_old_busy_run_times_out():
