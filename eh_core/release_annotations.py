@@ -107,14 +107,16 @@ def _load(path: Path, want: type):
 
 
 def _array(value, shape: tuple, path: Path, what: str) -> np.ndarray:
-    """A numeric array of ``shape`` at least (the last axis may be longer: ``bbox`` has a score)."""
+    """A numeric array of ``shape`` at least, cut to it: the last axis may be longer (``bbox``
+    has a score) and so may the first of a keypoint array (the official 2D model is
+    COCO-WholeBody, 133 keypoints, whose first 17 are the COCO-17 body)."""
     try:
         out = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
         raise CaptureFormatError(path, f"{what} is not numeric") from None
-    if out.ndim != len(shape) or out.shape[:-1] != shape[:-1] or out.shape[-1] < shape[-1]:
+    if out.ndim != len(shape) or any(n < m for n, m in zip(out.shape, shape)):
         raise CaptureFormatError(path, f"{what}: expected shape {shape}, got {out.shape}")
-    return out
+    return out[tuple(slice(0, m) if k < len(shape) - 1 else slice(None) for k, m in enumerate(shape))]
 
 
 def read_release_annotations(capture_dir: str | Path, manifest: ClipManifest) -> ReleaseAnnotations | None:

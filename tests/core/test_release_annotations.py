@@ -122,3 +122,13 @@ def test_against_release_reproduces_the_gt_figures_on_the_release_sample_clip():
         assert release[key] == pytest.approx(gt[key], rel=1e-9), key
     assert abs(release["mpjpe_refined_m"] - gt["mpjpe_refined_m"]) < 1e-3
     assert np.isnan(release["camera_rotation_error_deg_median"])  # not in processed_data
+
+
+def test_wholebody_keypoints_are_cut_to_the_coco_body(tmp_path):
+    """The official 2D model is COCO-WholeBody (133 keypoints; the first 17 are COCO-17)."""
+    cap = write_capture(tmp_path / "001_tagging", write_metadata=False, with_mps=False, with_colmap=False)
+    kp = np.c_[np.arange(133) + 1.0, np.arange(133) + 2.0, np.ones(133)]
+    _save(cap.root / "processed_data" / "poses2d" / "cam01" / "rgb" / "00001.npy",
+          [{"bbox": np.array([0.0, 0, 9, 9, 1]), "human_name": "aria01", "keypoints": kp}])
+    ann = read_release_annotations(cap.root, read_manifest(cap.root))
+    np.testing.assert_array_equal(ann.points[ann.rows_of("poses2d")[0], :, :2], kp[:17, :2])
