@@ -34,7 +34,8 @@ class Outcome:
 
     asset: str
     clip: str
-    # assets: "materialized", "failed", "skipped" (upstream failed);
+    # assets: "materialized", "failed", "skipped" (upstream failed), "absent" (an optional
+    # product the clip has no input for, e.g. release_annotations without processed_data);
     # checks: "passed", "warned" (failed at WARN severity: reported, not a failure), "failed"
     status: str
     figures: dict[str, float | int | str]
@@ -44,7 +45,7 @@ class Outcome:
 
     @property
     def ok(self) -> bool:
-        return self.status in ("materialized", "passed", "warned")
+        return self.status in ("materialized", "passed", "warned", "absent")
 
 
 def _group(assets: Sequence[object], group: str) -> list[dg.AssetsDefinition]:
@@ -173,6 +174,7 @@ def annotate_clips(
     resources: dict[str, object] | None = None,
     estimators: str | None = None,
     reuse_root: Path | None = None,
+    sequence_config: Path | None = None,
 ) -> list[Outcome]:
     """Register ``clips`` (partition keys), materialize the annotation assets for each one, then
     the ``egoformer`` group stage by stage (:func:`egoformer_stages`): an unpartitioned stage
@@ -187,6 +189,8 @@ def annotate_clips(
     ``simulated``, ``blazepose``, ``onnx``; None: each asset's default). ``reuse_root``: another
     run's storage; the products of assets upstream of boxes_2d (which no estimator choice
     changes) are copied from there, where present, instead of being recomputed.
+    ``sequence_config``: an official-style sequence YAML given to ``clip_manifest`` (its Config
+    ``sequence_config``) for every clip; None: each clip's own, if it has one.
     """
     known = set(instance.get_dynamic_partitions(CLIPS))
     new = [c for c in clips if c not in known]
@@ -199,7 +203,11 @@ def annotate_clips(
     if resources is None:
         resources = build_resources(data_root=data_root, storage_root=storage_root)
     run_config: dict = {"loggers": {"console": {"config": {"log_level": log_level}}}}
-    clip_config = dict(run_config, ops=_estimator_ops(per_clip, estimators)) if estimators else run_config
+    ops = _estimator_ops(per_clip, estimators) if estimators else {}
+    if sequence_config is not None and any(isinstance(a, dg.AssetsDefinition) and a.node_def.name == "clip_manifest"
+                                           for a in per_clip):
+        ops["clip_manifest"] = {"config": {"sequence_config": str(sequence_config)}}
+    clip_config = dict(run_config, ops=ops) if ops else run_config
     outcomes: list[Outcome] = []
     for clip in clips:
         run_assets = per_clip
@@ -301,6 +309,7 @@ def _outcomes(result: dg.ExecuteInProcessResult, assets: list[dg.AssetsDefinitio
         for e in result.get_asset_materialization_events()
     }
     failed_steps = {e.step_key: _root_message(e.step_failure_data.error) for e in result.get_step_failure_events()}
+    succeeded = {e.step_key for e in result.get_step_success_events()}
     checks = {e.asset_check_key: e for e in result.get_asset_check_evaluations()}
     out: list[Outcome] = []
     for a in assets:
@@ -311,6 +320,8 @@ def _outcomes(result: dg.ExecuteInProcessResult, assets: list[dg.AssetsDefinitio
                 out.append(Outcome(name, clip, "materialized", _figures(materialized[key])))
             elif step_error is not None:
                 out.append(Outcome(name, clip, "failed", {}, step_error))
+            elif a.node_def.name in succeeded:  # ran, and its output is optional
+                out.append(Outcome(name, clip, "absent", {}, "no output: nothing to read for this clip"))
             else:
                 out.append(Outcome(name, clip, "skipped", {}, "not run: an upstream asset failed"))
         for ck in sorted(a.check_keys, key=lambda k: k.to_user_string()):

@@ -7,6 +7,7 @@ there under "What the reader checks".
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import re
@@ -20,7 +21,14 @@ from eh_core.capture.errors import CaptureFormatError
 from eh_core.capture.images import check_image, list_frame_images
 from eh_core.capture.manifest import ClipManifest
 from eh_core.capture.mps import check_trajectory_header
+from eh_core.capture.sequence_config import (
+    SequenceConfig,
+    check_against_capture,
+    find_sequence_config,
+    read_sequence_config,
+)
 
+log = logging.getLogger(__name__)
 EXO_CAMERA = re.compile(r"^cam\d{2,}$")
 EGO_DEVICE = re.compile(r"^aria(\d{2,})$")
 METADATA_FILE = "metadata.json"
@@ -32,6 +40,7 @@ COLMAP_DIR = Path("colmap") / "workplace"
 COLMAP_FILES = ("cameras.txt", "images.txt", "points3D.txt")
 MPS_TRAJECTORY = Path("mps") / "closed_loop_trajectory.csv"
 BAD_IMAGE_POLICIES = ("drop", "fail")
+ARIA_ORIENTATIONS = ("sensor", "upright")  # eh_core.cameras.orientation.ORIENTATIONS
 
 
 def slugify(text: str) -> str:
@@ -158,6 +167,8 @@ def _read_metadata(capture: Path) -> dict:
             fail('wearers must map devices to person ids >= 0, e.g. {"aria01": 0}')
         if len(set(wearers.values())) != len(wearers):
             fail(f"wearers gives one person id to two devices: {wearers}")
+    if "aria_orientation" in meta and meta["aria_orientation"] not in ARIA_ORIENTATIONS:
+        fail(f"aria_orientation is {meta['aria_orientation']!r}, expected one of {ARIA_ORIENTATIONS}")
     if "simulated" in meta and not (
         isinstance(meta["simulated"], list) and all(isinstance(s, str) for s in meta["simulated"])
     ):
@@ -190,7 +201,46 @@ def _check_same_frames(views: list[tuple[str, Path, list[int]]]) -> list[int]:
     return union
 
 
-def read_manifest(capture_dir: Path, clip: str | None = None, on_bad_image: str = "drop") -> ClipManifest:
+def _frame_of(relative_image: str) -> int:
+    return int(Path(relative_image).stem)
+
+
+def _calib_frames(ego: Path, devices: list[str]) -> list[int]:
+    """The calib files' frames, the same for every device (official ``EgoExoScene`` asserts one
+    ``total_time``); a device lacking a frame that another has names its calib folder."""
+    per_device = {name: set(list_calib_files(ego / name / "calib")) for name in devices}
+    union = set().union(*per_device.values())
+    for name in devices:
+        missing = sorted(union - per_device[name])
+        if missing:
+            other = next(d for d in devices if missing[0] in per_device[d])
+            raise CaptureFormatError(
+                ego / name / "calib",
+                f"no calibration for {len(missing)} frame(s) that {other} has, first {missing[0]:05d}.txt",
+            )
+    if not union:
+        raise CaptureFormatError(ego / devices[0] / "calib", "no calibration files (%05d.txt)")
+    return sorted(union)
+
+
+def _check_required_frames(views: list[tuple[str, Path, list[int]]], required: list[int], calib_dir: Path) -> list[int]:
+    """Every view holds an image for every frame the calib files have; the first view lacking
+    one is named with the frames (and a view that has the first of them)."""
+    for _view, image_dir, frames in views:
+        missing = sorted(set(required) - set(frames))
+        if missing:
+            other = next((d for _, d, f in views if missing[0] in f), None)
+            shown = ", ".join(f"{m:05d}.jpg" for m in missing[:5]) + (" ..." if len(missing) > 5 else "")
+            where = f"e.g. in {other}" if other is not None else "no view has it"
+            raise CaptureFormatError(
+                image_dir,
+                f"{len(missing)} frame(s) missing that the calib files ({calib_dir}) have: {shown} ({where})",
+            )
+    return list(required)
+
+
+def read_manifest(capture_dir: Path, clip: str | None = None, on_bad_image: str = "drop",
+                  sequence_config: str | Path | None = None) -> ClipManifest:
     """Validate a capture folder and describe it as a ClipManifest (one row per view).
 
     ``clip`` is the partition key to record; default: ``metadata.json``'s ``clip`` or the
@@ -203,6 +253,10 @@ def read_manifest(capture_dir: Path, clip: str | None = None, on_bad_image: str 
     ``frames`` (every view, so all stages see the same frames) and the file is listed in
     ``bad_images``; a view left without any good image is still fatal. ``"fail"`` — the first
     bad images raise CaptureFormatError naming each of them.
+
+    ``sequence_config``: an official-style sequence YAML (``sequence_config.read_sequence_config``);
+    default: the one in the capture folder, if any. Its ``INVALID_ARIAS`` / ``INVALID_EXOS`` are
+    left out of the manifest (so out of every product); the rest is kept in ``sequence_config``.
     """
     if on_bad_image not in BAD_IMAGE_POLICIES:
         raise ValueError(f"on_bad_image must be one of {BAD_IMAGE_POLICIES}, got {on_bad_image!r}")
@@ -212,6 +266,11 @@ def read_manifest(capture_dir: Path, clip: str | None = None, on_bad_image: str 
     if not is_capture_dir(capture):
         raise CaptureFormatError(capture, "not a capture: holds neither ego/ nor exo/")
     meta = _read_metadata(capture)
+    # A metadata.json is ours: its clips store the sensor orientation unless it says otherwise;
+    # without one the capture is a release sequence, whose Aria images are upright.
+    orientation = meta.get("aria_orientation", "sensor" if (capture / METADATA_FILE).exists() else "upright")
+    config_path = Path(sequence_config) if sequence_config is not None else find_sequence_config(capture)
+    settings = read_sequence_config(config_path) if config_path is not None else SequenceConfig()
     rows: list[dict] = []
     frame_sets: list[tuple[str, Path, list[int]]] = []
 
@@ -233,7 +292,8 @@ def read_manifest(capture_dir: Path, clip: str | None = None, on_bad_image: str 
         if not cams:
             raise CaptureFormatError(exo, "holds no camera folders (camNN)")
         for cam in cams:
-            add_view(cam.name, cam.name, "exo", "", cam / "images")
+            if cam.name not in settings.invalid_exos:  # official EgoExoScene: INVALID_EXOS skipped
+                add_view(cam.name, cam.name, "exo", "", cam / "images")
 
     ego = capture / "ego"
     devices: list[str] = []
@@ -242,11 +302,38 @@ def read_manifest(capture_dir: Path, clip: str | None = None, on_bad_image: str 
         if not arias:
             raise CaptureFormatError(ego, "holds no Aria device folders (ariaNN)")
         for aria in arias:
+            if aria.name in settings.invalid_arias:  # official EgoExoScene: INVALID_ARIAS skipped
+                continue
             devices.append(aria.name)
             for stream in STREAMS:
                 add_view(f"{aria.name}/{stream}", aria.name, "ego", stream, aria / "images" / stream)
 
-    all_frames = _check_same_frames(frame_sets)
+    check_against_capture(settings, [a.name for a in _sub_dirs(ego, EGO_DEVICE)] if ego.is_dir() else [],
+                          [c.name for c in _sub_dirs(exo, EXO_CAMERA)] if exo.is_dir() else [], capture / COLMAP_DIR)
+    if not rows:
+        raise CaptureFormatError(Path(settings.path or capture), "every device and camera is excluded")
+
+    # Frames: with Aria devices, 1..N of the calib files (official ``AriaHuman.total_time``);
+    # every view needs those frames, extra images are ignored with a warning. Exo only: the
+    # frames every view shares.
+    extra_images: dict[str, int] = {}
+    if devices:
+        all_frames = _calib_frames(ego, devices)
+        all_frames = _check_required_frames(frame_sets, all_frames, ego / devices[0] / "calib")
+        for view, image_dir, view_frames in frame_sets:
+            extra = sorted(set(view_frames) - set(all_frames))
+            if extra:
+                extra_images[view] = len(extra)
+                log.warning("%s: %d image(s) for frames the calib files do not have (ignored), first %05d.jpg",
+                            image_dir, len(extra), extra[0])
+        used = set(all_frames)
+        bad = {k: v for k, v in bad.items() if _frame_of(k) in used}
+        bad_frames &= used
+        for name in devices:
+            for path in list_calib_files(ego / name / "calib").values():
+                read_aria_calib(path)
+    else:
+        all_frames = _check_same_frames(frame_sets)
     if bad and on_bad_image == "fail":
         first = min(bad)
         rest = {k: v for k, v in bad.items() if k != first}
@@ -254,23 +341,6 @@ def read_manifest(capture_dir: Path, clip: str | None = None, on_bad_image: str 
     frames = [f for f in all_frames if f not in bad_frames]
     if not frames:
         raise CaptureFormatError(capture, f"every frame has a bad image: {_bad_images_text(bad)}")
-
-    # Every ego device: one well-formed calib file per frame, no more, no fewer.
-    for name in devices:
-        calib_dir = ego / name / "calib"
-        calib_files = list_calib_files(calib_dir)
-        missing = sorted(set(all_frames) - set(calib_files))
-        extra = sorted(set(calib_files) - set(all_frames))
-        if missing:
-            raise CaptureFormatError(
-                calib_dir, f"no calibration for {len(missing)} frame(s), first {missing[0]:05d}.txt"
-            )
-        if extra:
-            raise CaptureFormatError(
-                calib_files[extra[0]], f"calibration for frame {extra[0]}, which has no images"
-            )
-        for path in calib_files.values():
-            read_aria_calib(path)
 
     has_mps = []
     for name in devices:
@@ -298,9 +368,11 @@ def read_manifest(capture_dir: Path, clip: str | None = None, on_bad_image: str 
 
     fps = float(meta.get("fps", DEFAULT_FPS))
     wearers = meta.get("wearers")
-    if wearers is None:
-        wearers = {d: int(EGO_DEVICE.match(d).group(1)) - 1 for d in devices}
-    elif set(wearers) != set(devices):
+    if wearers is None:  # official EgoExoScene: person id = order among the valid Arias
+        wearers = {d: i for i, d in enumerate(devices)}
+    else:
+        wearers = {d: p for d, p in wearers.items() if d not in settings.invalid_arias}
+    if set(wearers) != set(devices):
         raise CaptureFormatError(
             capture / METADATA_FILE,
             f"wearers names devices {sorted(wearers)}, but ego/ holds {devices}",
@@ -335,6 +407,9 @@ def read_manifest(capture_dir: Path, clip: str | None = None, on_bad_image: str 
         has_gt=has_gt,
         simulated=list(meta.get("simulated", [])),
         bad_images=dict(sorted(bad.items())),
+        extra_images=extra_images,
+        sequence_config=settings.to_dict(),
+        aria_orientation=str(orientation),
     )
 
 
