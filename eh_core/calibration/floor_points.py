@@ -59,6 +59,10 @@ class FloorPointsSettings:
     max_descriptor_distance: float = 0.7 * 512
     """COLMAP's max_distance 0.7 at its uint8 descriptor scale (~512 norm)."""
     exo_ratio: float = 0.8
+    """Ratio test of the nearest descriptor against the nearest other keypoint..."""
+    exo_ratio_radius_px: float = 0.0
+    """... within this of the projection (0: within ``exo_gate_px``). Wider than the gate, a
+    keypoint near a wrong start must also beat its neighbourhood (docs/camera-poses.md)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -213,16 +217,24 @@ def find_in_exo(points: np.ndarray, descriptors: Sequence[np.ndarray], exo: Sequ
         tree = cKDTree(image.keypoints)
         rows, found, keys, dists = [], [], [], []
         for p in np.flatnonzero(inside):
-            cand = tree.query_ball_point(uv[p], config.exo_gate_px)
-            if not cand:
+            near = tree.query_ball_point(uv[p], max(config.exo_gate_px, config.exo_ratio_radius_px))
+            if not near:
                 continue
-            cand = np.array(sorted(cand))
-            d = np.sqrt(np.maximum(((image.descriptors[cand][:, None, :] - descriptors[p][None]) ** 2).sum(-1), 0)).min(1)
+            near = np.array(sorted(near))
+            inside_gate = np.linalg.norm(image.keypoints[near] - uv[p], axis=1) <= config.exo_gate_px
+            if not inside_gate.any():
+                continue
+            d_all = np.sqrt(np.maximum(((image.descriptors[near][:, None, :] - descriptors[p][None]) ** 2).sum(-1),
+                                       0)).min(1)
+            cand = near[inside_gate]
+            d = d_all[inside_gate]
             best = int(np.argmin(d))
             if d[best] >= config.max_descriptor_distance:
                 continue
-            others = np.linalg.norm(image.keypoints[cand] - image.keypoints[cand[best]], axis=1) > 1.5
-            if others.any() and d[best] >= config.exo_ratio * d[others].min():
+            others = np.linalg.norm(image.keypoints[near] - image.keypoints[cand[best]], axis=1) > 1.5
+            if config.exo_ratio_radius_px <= 0:
+                others &= inside_gate
+            if others.any() and d[best] >= config.exo_ratio * d_all[others].min():
                 continue
             rows.append(p)
             found.append(image.keypoints[cand[best]])

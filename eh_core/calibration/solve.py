@@ -17,7 +17,7 @@ import numpy as np
 
 from eh_core.calibration.alignment import Similarity, align_device
 from eh_core.calibration.device_alignment import refine_device_alignment
-from eh_core.calibration.floor_points import PosedImage, floor_points
+from eh_core.calibration.floor_points import FloorPointsSettings, PosedImage, floor_points
 from eh_core.calibration.ground_plane import (
     GroundPlane,
     HeadHeightCheck,
@@ -68,6 +68,24 @@ class SolveReport:
     bundle_adjustment: dict = dataclasses.field(default_factory=dict)  # figures of the rig BA (empty: none)
     head_height_min_m: float = float("nan")  # lowest / highest head above the ground, any device and frame
     head_height_max_m: float = float("nan")
+    rig_radius_m: float = float("nan")  # median distance of the exo cameras from their centroid
+
+
+def device_scale_inconsistency_m(device_scale: dict, rig_radius_m: float) -> float:
+    """(m) what the devices' disagreement on scale means across the rig: the largest departure of
+    a device's VIO -> world scale from 1 (VIO is metric, the first device defines the world) times
+    the rig's radius. A rig in a wrong basin has the devices' VIO worlds disagree by 0.2-0.5 %
+    (docs/camera-poses.md): 1-3 cm on a 5 m ring, the size of the position bar; NaN without a radius."""
+    deviation = max((abs(float(v) - 1.0) for v in device_scale.values()), default=0.0)
+    return float(deviation * rig_radius_m)
+
+
+def rig_radius(poses: CameraPoses) -> float:
+    """(m) median distance of the exo cameras (static rows) from their centroid; NaN with fewer than 2."""
+    centres = poses.T_world_cam[poses.frame == STATIC_FRAME][:, :3, 3]
+    if len(centres) < 2:
+        return float("nan")
+    return float(np.median(np.linalg.norm(centres - centres.mean(0), axis=1)))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -260,7 +278,10 @@ def adjust_rig(inputs: Inputs, recon: Reconstruction, device_fits: DeviceFits, c
                                  gate_px=config.ego_refine_gate_px, gravity_metric=config.ba_gravity_metric_vio)
     floor_figures = {}
     if config.ba_ring_points and recon.frame_features is not None:
-        solution, floor_figures = _with_floor_points(solution, recon, exo_obs, dev_obs, devices, ego, config)
+        solution, floor_figures = floor_point_rounds(
+            solution, lambda current, gate: _with_floor_points(current, recon, exo_obs, dev_obs, devices, ego, config,
+                                                               gate),
+            config)
     T_cam_world = {n: solution.T_cam_world[image_group(n)] for n in recon.T_cam_world
                    if image_group(n) in solution.T_cam_world}
     new = dataclasses.replace(recon, T_cam_world=T_cam_world, points3D=solution.points)
@@ -271,11 +292,52 @@ def adjust_rig(inputs: Inputs, recon: Reconstruction, device_fits: DeviceFits, c
     return new, S_new, figures
 
 
+def exo_motion(a: RigSolution, b: RigSolution) -> tuple[float, float]:
+    """(deg, m) the largest rotation and centre change of an exo camera between two solutions
+    (cameras of both; (0, 0) when none)."""
+    deg, metres = 0.0, 0.0
+    for cam in set(a.T_cam_world) & set(b.T_cam_world):
+        Ta, Tb = a.T_cam_world[cam], b.T_cam_world[cam]
+        cosine = (np.trace(Ta[:3, :3] @ Tb[:3, :3].T) - 1.0) / 2.0
+        deg = max(deg, float(np.degrees(np.arccos(np.clip(cosine, -1.0, 1.0)))))
+        metres = max(metres, float(np.linalg.norm(invert_rigid(Ta)[:3, 3] - invert_rigid(Tb)[:3, 3])))
+    return deg, metres
+
+
+def floor_point_rounds(solution: RigSolution, one_round, config: CameraPosesSettings) -> tuple[RigSolution, dict]:
+    """Floor points found and bundle-adjusted again under each round's poses, to a fixed point.
+
+    ``one_round(solution, gate_px) -> (solution, figures)`` finds the floor points under
+    ``solution`` (exo search radius ``gate_px``) and runs the rig BA with them. The radius of round
+    k is ``ba_floor_gate_px[k]`` (the last repeats): a wide first radius finds the right keypoints
+    although the start is several px off, where a narrow one keeps only those that agree with the
+    start (a self-confirming basin, docs/camera-poses.md). Stops when the exo poses moved less than
+    ``ba_floor_stop_deg`` and ``ba_floor_stop_m`` in a round with the last radius, or after
+    ``ba_floor_rounds``. Figures: the last round's, plus ``rounds`` and each round's motion."""
+    gates = tuple(config.ba_floor_gate_px)
+    figures: dict = {}
+    motions = []
+    for k in range(config.ba_floor_rounds):
+        gate = float(gates[min(k, len(gates) - 1)])
+        refined, figures = one_round(solution, gate)
+        motion = exo_motion(solution, refined)
+        motions.append(motion)
+        solution = refined
+        if k >= len(gates) - 1 and motion[0] < config.ba_floor_stop_deg and motion[1] < config.ba_floor_stop_m:
+            break
+    figures = {**figures, "rounds": len(motions),
+               "last_motion_deg": motions[-1][0] if motions else 0.0,
+               "last_motion_m": motions[-1][1] if motions else 0.0,
+               "converged": bool(motions) and motions[-1][0] < config.ba_floor_stop_deg
+               and motions[-1][1] < config.ba_floor_stop_m}
+    return solution, figures
+
+
 def _with_floor_points(solution: RigSolution, recon: Reconstruction, exo_obs: dict, dev_obs: dict, devices,
-                       ego: dict, config: CameraPosesSettings) -> tuple[RigSolution, dict]:
-    """A second rig BA from ``solution`` with the points of ``floor_points`` added (their exo and
-    RGB observations); returns (solution, figures). The added points are not returned with the
-    model's (the ground plane is fitted to the SfM points, as without them)."""
+                       ego: dict, config: CameraPosesSettings, gate_px: float) -> tuple[RigSolution, dict]:
+    """A rig BA from ``solution`` with the points of ``floor_points`` added (their exo and RGB
+    observations; exo search radius ``gate_px``); returns (solution, figures). The added points are
+    not returned with the model's (the ground plane is fitted to the SfM points, as without them)."""
     rgb, rgb_key = [], []
     for d in devices:
         track = ego[d]
@@ -297,7 +359,7 @@ def _with_floor_points(solution: RigSolution, recon: Reconstruction, exo_obs: di
             feats = recon.frame_features[name]
             exo_images.append(PosedImage(name, solution.T_cam_world[cam], exo_obs[cam].lens, feats.keypoints,
                                          feats.descriptors))
-    found = floor_points(rgb, exo_images)
+    found = floor_points(rgb, exo_images, FloorPointsSettings(exo_gate_px=gate_px, exo_ratio_radius_px=config.ba_floor_ratio_radius_px))
     if not len(found.points):
         return solution, found.figures
     n0 = len(solution.points)
@@ -456,5 +518,6 @@ def solve_camera_poses_with_report(
         bundle_adjustment=ba_report,
         head_height_min_m=_finite_extreme(np.nanmin, world.head_check.heights),
         head_height_max_m=_finite_extreme(np.nanmax, world.head_check.heights),
+        rig_radius_m=rig_radius(product),
     )
     return product, report

@@ -5,12 +5,13 @@ timed by benchmarks/camera_poses.py)."""
 from __future__ import annotations
 
 import shutil
+from types import SimpleNamespace
 
 import dagster as dg
 import numpy as np
 import pytest
 
-from eh_assets.defs.assets.camera_poses import camera_poses
+from eh_assets.defs.assets.camera_poses import camera_poses, device_scale_check
 from eh_assets.defs.assets.manifest import clip_manifest
 from eh_assets.definitions import build_resources
 from eh_assets.defs.io_manager import read_product
@@ -53,7 +54,7 @@ def test_materialize_stores_poses_and_passes_checks(data_root, tmp_path):
     assert isinstance(stored, CameraPoses) and stored.source == "colmap_workplace"
     assert stored.ground_normal == [0.0, 0.0, 1.0]
     assert set(checks) == {"exo_reprojection_error", "exo_cameras_registered", "devices_aligned",
-                           "head_heights_plausible", "accuracy_against_gt"}
+                           "head_heights_plausible", "device_scales_metric", "accuracy_against_gt"}
     assert all(c.passed for c in checks.values()), {k: c.description for k, c in checks.items()}
     accuracy = checks["accuracy_against_gt"].metadata
     assert accuracy["camera_position_error_m_median"].value <= 0.02  # the acceptance bar
@@ -76,3 +77,21 @@ def test_missing_exo_camera_fails_the_check_or_the_run(data_root, tmp_path):
     assert result.success
     check = checks["exo_cameras_registered"]
     assert not check.passed and check.severity == dg.AssetCheckSeverity.ERROR and "cam03" in check.description
+
+
+def _report(scales, radius=5.0, **ba):
+    return SimpleNamespace(device_scale=scales, rig_radius_m=radius, bundle_adjustment=ba)
+
+
+def test_device_scale_check_warns_on_disagreeing_vio_scales():
+    """The gt-free sign of a wrong basin: fencing_s02's bad basin had aria02 at 1.0047 (2.4 cm over
+    a 5 m rig, WARN); after the floor rounds 1.0016 (0.8 cm, passes)."""
+    bad = device_scale_check(_report({"aria01": 1.0, "aria02": 1.0047, "aria03": 0.9981}, ring_rounds=4,
+                                     ring_converged=False, ring_last_motion_deg=0.1, ring_last_motion_m=0.03), 0.02)
+    assert not bad.passed and bad.severity == dg.AssetCheckSeverity.WARN
+    assert bad.metadata["device_scale_inconsistency_m"].value == pytest.approx(0.0235)
+    assert "FAILS" in bad.metadata["result"].value and "aria02" in bad.description
+    assert bad.metadata["floor_rounds"].value == 4 and bad.metadata["floor_converged"].value is False
+    good = device_scale_check(_report({"aria01": 1.0, "aria02": 1.0016, "aria03": 0.9989}), 0.02)
+    assert good.passed and good.metadata["device_scale_inconsistency_m"].value == pytest.approx(0.008)
+    assert not device_scale_check(_report({"aria01": 1.0, "aria02": 1.001}, radius=float("nan")), 0.02).passed

@@ -15,7 +15,7 @@ from eh_assets.defs.checks import Bar, bar_check, not_measured
 from eh_assets.defs.io_manager import SCRATCH_FOLDER, ProductIOManager
 from eh_assets.defs.metadata import markdown_table
 from eh_core.calibration.settings import CameraPosesSettings
-from eh_core.calibration.solve import solve_camera_poses_with_report
+from eh_core.calibration.solve import device_scale_inconsistency_m, solve_camera_poses_with_report
 from eh_core.camera_poses import CameraPoses
 from eh_core.capture import ClipManifest
 from eh_core.human_limits import HEAD_HEIGHT_MAX_M, HEAD_HEIGHT_MIN_M
@@ -26,11 +26,13 @@ CHECK_EXO_REGISTERED = "exo_cameras_registered"
 CHECK_DEVICES_ALIGNED = "devices_aligned"
 CHECK_HEAD_HEIGHTS = "head_heights_plausible"
 CHECK_ACCURACY = "accuracy_against_gt"
+CHECK_DEVICE_SCALES = "device_scales_metric"
 
 
 _DEFAULTS = CameraPosesSettings()
 CHECK_FIELDS = ("reprojection_warn_px", "reprojection_error_px", "inlier_ratio_warn", "accuracy_rotation_deg",
-                "accuracy_position_m", "accuracy_ego_rotation_deg", "accuracy_ego_position_m", "accuracy_ground_m")
+                "accuracy_position_m", "accuracy_ego_rotation_deg", "accuracy_ego_position_m", "accuracy_ground_m",
+                "device_scale_warn_m")
 
 
 class CameraPosesConfig(dg.Config):
@@ -105,6 +107,9 @@ class CameraPosesConfig(dg.Config):
     accuracy_position_m: float = Field(0.02, description="gt check: median exo position error (acceptance bar)")
     accuracy_ego_rotation_deg: float = Field(0.5, description="gt check: worst ego rotation error (acceptance bar)")
     accuracy_ego_position_m: float = Field(0.03, description="gt check: worst ego position error (acceptance bar)")
+    device_scale_warn_m: float = Field(0.02, description="WARN when the devices' VIO -> world scales disagree "
+                                       "by more than this across the rig (largest |scale - 1| x rig radius; VIO "
+                                       "is metric; this project: the exo position bar, docs/camera-poses.md)")
     accuracy_ground_m: float = Field(0.03, description="gt check: ground_height_error_m, the estimated ground's "
                                      "median height above gt's floor (this project: ~2 cm wanted; 1.1 / 0.6 cm "
                                      "measured on the sample clips)")
@@ -129,6 +134,9 @@ _SPECS = [
                       "registered frames and inliers"),
     dg.AssetCheckSpec(CHECK_HEAD_HEIGHTS, asset=ASSET, description="wearers' heads at plausible heights above "
                       "the fitted ground (ERROR: a wrong ground plane)"),
+    dg.AssetCheckSpec(CHECK_DEVICE_SCALES, asset=ASSET, description="gt-free: every device's VIO -> world "
+                      "scale is 1 (VIO is metric); WARN when the disagreement across the rig exceeds the Config "
+                      "bar (a rig in a wrong basin, docs/camera-poses.md)"),
     dg.AssetCheckSpec(CHECK_ACCURACY, asset=ASSET, description="with gt/: rotation / position errors after a "
                       "rig similarity alignment and the ground's height error (WARN above the acceptance bars)"),
 ]
@@ -207,7 +215,27 @@ def _checks(poses: CameraPoses, report, config: CameraPosesConfig, manifest: Cli
         Bar("head_height_max_m", _num(report.head_height_max_m), "<=", config.head_max_height_m),
         asset_key=ASSET, severity=dg.AssetCheckSeverity.ERROR, description=report.head_check_message,
         metadata={"head_height_median_m": _num(report.head_height_median_m)})
+    yield device_scale_check(report, config.device_scale_warn_m)
     yield _accuracy_check(poses, config, manifest)
+
+
+def device_scale_check(report, warn_m: float) -> dg.AssetCheckResult:
+    """WARN when the devices' VIO worlds disagree on scale by more than ``warn_m`` across the rig
+    (``eh_core.calibration.solve.device_scale_inconsistency_m``): a gt-free sign of a wrong basin."""
+    scales = report.device_scale
+    worst = max(scales, key=lambda d: abs(scales[d] - 1.0)) if scales else "-"
+    figure = device_scale_inconsistency_m(scales, report.rig_radius_m) if scales else 0.0
+    ba = report.bundle_adjustment
+    return bar_check(
+        CHECK_DEVICE_SCALES, Bar("device_scale_inconsistency_m", _num(figure), "<=", warn_m), asset_key=ASSET,
+        severity=dg.AssetCheckSeverity.WARN,
+        description=(f"{worst}: VIO -> world scale {scales[worst]:.4f} over a {report.rig_radius_m:.2f} m rig"
+                     if scales else "no device"),
+        metadata={"device_scale_deviation_max": _num(max((abs(s - 1.0) for s in scales.values()), default=0.0)),
+                  "rig_radius_m": _num(report.rig_radius_m),
+                  **{f"{d}_scale": _num(v) for d, v in scales.items()},
+                  **{f"floor_{k}": (_num(ba[f"ring_{k}"]) if k != "converged" else bool(ba[f"ring_{k}"]))
+                     for k in ("rounds", "last_motion_deg", "last_motion_m", "converged") if f"ring_{k}" in ba}})
 
 
 def _accuracy_check(poses: CameraPoses, config: CameraPosesConfig, manifest: ClipManifest) -> dg.AssetCheckResult:
