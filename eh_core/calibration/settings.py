@@ -98,19 +98,22 @@ class CameraPosesSettings:
     ba_ring_max_nfev: int = 30
     """ba_ring_points: evaluations per round of the second BA (this project: 10 leaves fencing_s02 3
     mm less converged)."""
-    ba_floor_rounds: int = 1
-    """ba_ring_points: most rounds of (find the floor points under the current poses, rig BA)
-    (docs/camera-poses.md)."""
+    ba_floor_rounds: int = 4
+    """ba_ring_points: most rounds of (find the floor points under the current poses, rig BA) (this
+    project: 1 -> 4 rounds, fencing_s02 0.445 -> 0.19 deg, tagging_s01 0.057 -> 0.045 deg;
+    docs/camera-poses.md)."""
     ba_floor_gate_px: tuple = (3.0,)
-    """ba_ring_points: exo search radius of the floor points per round, the last repeating
-    (docs/camera-poses.md)."""
+    """ba_ring_points: exo search radius of the floor points per round, the last repeating (this
+    project: a wide first radius, 10 px, measured no gain; docs/camera-poses.md)."""
     ba_floor_ratio_radius_px: float = 0.0
     """ba_ring_points: an exo keypoint found for a floor point must pass the ratio test against
-    every other keypoint within this of the projection (0: within the search radius only)."""
-    ba_floor_stop_deg: float = 0.01
-    """ba_ring_points: stop the rounds when no exo camera turned more than this in a round..."""
-    ba_floor_stop_m: float = 0.001
-    """... and none moved more than this (this project: 1/20 of the bars)."""
+    every other keypoint within this of the projection (0: within the search radius only; 20 px
+    measured no gain)."""
+    ba_floor_stop_deg: float = 0.02
+    """ba_ring_points: stop the rounds when no exo camera turned more than this in a round...
+    (this project: the rounds' noise floor on tagging_s01 is 0.011-0.013 deg / 2.1-2.5 mm)"""
+    ba_floor_stop_m: float = 0.005
+    """... and none moved more than this."""
     min_inlier_ratio: float = 0.5
     """fewest RANSAC inliers per device, fraction (this project)."""
     ground_threshold_m: float = 0.1

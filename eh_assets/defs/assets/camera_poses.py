@@ -85,6 +85,9 @@ class CameraPosesConfig(dg.Config):
                                  "eh_core.calibration.floor_points; docs/camera-poses.md: exo 0.24 -> 0.09 deg on fencing_s02)")
     ba_ring_max_nfev: int = Field(_DEFAULTS.ba_ring_max_nfev, description="ba_ring_points: evaluations per round of the second BA "
                                   "(this project: 10 leaves fencing_s02 3 mm less converged)")
+    ba_floor_rounds: int = Field(_DEFAULTS.ba_floor_rounds, description="ba_ring_points: most rounds of (find the "
+                                 "floor points under the current poses, rig BA); they stop earlier when the exo "
+                                 "poses stop moving (this project, docs/camera-poses.md)")
     ground_max_below_fraction: float = Field(_DEFAULTS.ground_max_below_fraction, description="the ground supports the scene: planes with more "
                                              "than this fraction of the points more than ground_threshold_m below "
                                              "them are rejected (this project: SfM outliers are 0.2-0.8% below the "
