@@ -18,6 +18,7 @@ from eh_core.body.interface import BodyModel, BodyParams
 from eh_core.mesh_fitting import FitSettings, MeshFit, SkippedTrack, fit_track
 from eh_core.poses import Poses3DRefined
 from eh_core.products import Product
+from eh_core.progress import track
 
 
 @dataclasses.dataclass(frozen=True)
@@ -133,7 +134,7 @@ def fit_meshes(poses: Poses3DRefined, body: BodyModel, fps: float, config: FitSe
     fits: dict[int, tuple[np.ndarray, MeshFit]] = {}
     skipped: dict[int, SkippedTrack] = {}
     with _torch_threads_for(body):
-        for person in sorted(int(p) for p in np.unique(poses.person)):
+        for person in track(sorted(int(p) for p in np.unique(poses.person)), "mesh fitting (persons)"):
             rows = np.flatnonzero(poses.person == person)
             rows = rows[np.argsort(poses.frame[rows])]
             joints = poses.joints[rows]

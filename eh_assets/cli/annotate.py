@@ -52,6 +52,7 @@ def annotate(
 
     from eh_assets.cli.annotate_runner import annotate_clips, annotation_assets, find_clips, format_summary
     from eh_assets.cli.instance import ensure_pools, prepare_dagster_home
+    from eh_assets.progress import print_progress_lines
     from eh_assets.paths import resolve_cli_path
     from eh_assets.defs.io_manager import SCRATCH_FOLDER
     from eh_assets.defs.resources import data_root_resource, storage_resource
@@ -84,16 +85,17 @@ def annotate(
         storage = resolve_cli_path(storage_root) if storage_root is not None else storage_resource().resolved()
         for folder in remove_stale(storage / SCRATCH_FOLDER, SFM_SCRATCH_PREFIX):
             typer.echo(f"note: removed {folder}, the scratch folder of a run that was killed")
-        outcomes = annotate_clips(
-            instance,
-            root,
-            list(clips),
-            storage_root=resolve_cli_path(storage_root) if storage_root is not None else None,
-            log_level="INFO" if verbose else "CRITICAL",
-            only=asset or (),
-            estimators=estimators,
-            reuse_root=resolve_cli_path(reuse) if reuse is not None else None,
-        )
+        with print_progress_lines():  # a line as each asset x clip starts and ends
+            outcomes = annotate_clips(
+                instance,
+                root,
+                list(clips),
+                storage_root=resolve_cli_path(storage_root) if storage_root is not None else None,
+                log_level="INFO" if verbose else "CRITICAL",
+                only=asset or (),
+                estimators=estimators,
+                reuse_root=resolve_cli_path(reuse) if reuse is not None else None,
+            )
     typer.echo(format_summary(outcomes))
     if not all(o.ok for o in outcomes):
         raise typer.Exit(1)

@@ -17,7 +17,7 @@ def synth(
     frames: Annotated[int | None, typer.Option(help="Frames T.")] = None,
     people: Annotated[int | None, typer.Option(help="People P, each wearing Aria glasses.")] = None,
     exo: Annotated[int | None, typer.Option(help="Exo cameras.")] = None,
-    size: Annotated[str | None, typer.Option(help="Image size preset (tiny, sample, bench).")] = None,
+    size: Annotated[str | None, typer.Option(help="Image size preset (tiny, sample, bench, full).")] = None,
     split: Annotated[str | None, typer.Option(help="train or test.")] = None,
 ) -> None:
     """Synthesize a capture in the EgoHumans layout under OUT_DIR and print its folder."""

@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 import pycolmap
 
+from eh_core.native_log import capture_native_log
+
 
 class SfmError(RuntimeError):
     """SfM failed, or could not register images or cameras the caller demanded (named in the message).
@@ -53,11 +55,13 @@ def stage_images(images: Mapping[str, Path], stage: Path) -> Path:
 
 @contextmanager
 def colmap_log(verbose: bool):
-    """COLMAP's INFO log on (``verbose``) or off (warnings and errors only) inside the block."""
+    """COLMAP's INFO log on (``verbose``) or off (warnings and errors only) inside the block; what
+    glog prints there goes through Python logging and is counted (``eh_core.native_log``)."""
     previous = pycolmap.logging.minloglevel
     pycolmap.logging.minloglevel = 0 if verbose else 1  # glog: 0 INFO, 1 WARNING
     try:
-        yield
+        with capture_native_log():
+            yield
     finally:
         pycolmap.logging.minloglevel = previous
 

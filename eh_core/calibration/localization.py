@@ -27,6 +27,7 @@ import numpy as np
 import pycolmap
 
 from eh_core.calibration.colmap_db import FrameFeatures, colmap_log, read_features, stage_images
+from eh_core.progress import track
 from eh_core.calibration.sfm import image_group
 from eh_core.cameras.colmap_lens import ColmapLens
 
@@ -163,7 +164,7 @@ def extract_frame_features(images: Mapping[str, Path], lens: Mapping[str, Colmap
     for name in sorted(images):
         groups.setdefault(image_group(name), []).append(name)
     with colmap_log(False):
-        for group, names in groups.items():
+        for group, names in track(groups.items(), "localization features (devices)", total=len(groups)):
             reader = pycolmap.ImageReaderOptions()
             reader.camera_model = lens[group].model
             reader.camera_params = lens[group].reader_params()
@@ -249,8 +250,9 @@ def localize_frames(features: Mapping[str, FrameFeatures], lenses: Mapping[str, 
                     config: LocalizationSettings = LocalizationSettings()) -> dict[str, FrameLocalization]:
     """Every frame of ``features`` against ``model``; ``lenses`` maps frame name -> lens."""
     out = {}
-    for name, f in features.items():
-        points2D, points3D, rows = match_to_model(f, model, config.ratio)
-        out[name] = dataclasses.replace(localize_frame(name, points2D, points3D, lenses[name], config),
-                                        point_rows=rows)
+    with colmap_log(False):  # the refinement's Ceres step rejections: through logging, counted
+        for name, f in track(features.items(), "localization (frames)", total=len(features)):
+            points2D, points3D, rows = match_to_model(f, model, config.ratio)
+            out[name] = dataclasses.replace(localize_frame(name, points2D, points3D, lenses[name], config),
+                                            point_rows=rows)
     return out

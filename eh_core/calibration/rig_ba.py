@@ -40,6 +40,7 @@ from eh_core.calibration.alignment import (
 from eh_core.calibration.localization import EgoRegistrationError
 from eh_core.cameras.base import CameraModel
 from eh_core.cameras.colmap_lens import ColmapLens
+from eh_core.progress import track
 
 
 @dataclasses.dataclass(frozen=True)
@@ -264,7 +265,7 @@ def bundle_adjust_rig(points: np.ndarray, exo_init: Mapping[str, np.ndarray], ex
 
     x = pack(layout, points, exo_init, S_init)
     keep = np.ones(starts[-1], bool)
-    for _ in range(2):  # fit, drop observations beyond the gate, refit
+    for _ in track(range(2), "bundle adjustment (rounds)"):  # fit, drop observations beyond the gate, refit
         rows2 = np.repeat(np.flatnonzero(keep) * 2, 2) + np.tile([0, 1], int(keep.sum()))
         sparsity = sparsity_full[rows2]
 

@@ -34,6 +34,7 @@ from scipy.spatial.transform import Rotation
 from eh_core.calibration.colmap_db import SfmError, colmap_log, stage_images
 from eh_core.cameras.colmap_lens import ColmapLens
 from eh_core.cameras.transforms import WorldToCamera
+from eh_core.progress import counter, track
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 
@@ -288,7 +289,7 @@ def _extract(database: Path, stage: Path, groups, known, config: SfmSettings) ->
     options.sift.first_octave = config.first_octave
     options.sift.peak_threshold = config.peak_threshold
     camera_ids = {}
-    for group, names in groups.items():
+    for group, names in track(groups.items(), "SfM features (cameras)", total=len(groups)):
         reader = pycolmap.ImageReaderOptions()
         if group in known:
             model, _, _, params = known[group]
@@ -366,7 +367,13 @@ def _map(database, stage, work_dir, camera_ids, known, refine_intrinsics, config
     if output.exists():
         shutil.rmtree(output)
     output.mkdir()
-    return pycolmap.incremental_mapping(database, stage, output, options=options)
+    db = pycolmap.Database.open(str(database))
+    try:
+        num_images = int(db.num_images())
+    finally:
+        db.close()
+    with counter("SfM mapping (images registered)", num_images) as registered:
+        return pycolmap.incremental_mapping(database, stage, output, options=options, next_image_callback=registered)
 
 
 # ---------------------------------------------------------------------------------- results

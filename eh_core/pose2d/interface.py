@@ -11,6 +11,7 @@ import numpy as np
 
 from eh_core.capture.errors import CaptureFormatError
 from eh_core.capture.manifest import ClipManifest
+from eh_core.progress import track
 
 NUM_KEYPOINTS = 17  # COCO-17 throughout the pipeline
 
@@ -51,7 +52,7 @@ def estimate_clip(estimate_image: Callable[[np.ndarray, np.ndarray], np.ndarray]
     groups: dict[tuple[str, int], list[int]] = {}
     for i, key in enumerate(zip(np.asarray(views).tolist(), np.asarray(frames).tolist())):
         groups.setdefault((str(key[0]), int(key[1])), []).append(i)
-    for (view, frame), rows in groups.items():
+    for (view, frame), rows in track(groups.items(), "2D pose (images)", total=len(groups)):
         if view not in image_dir:
             raise ValueError(f"pose estimator: view {view!r} is not in the clip manifest of {manifest.root}")
         path = Path(manifest.root) / image_dir[view] / f"{frame:05d}.jpg"

@@ -100,6 +100,9 @@ SIZE_PRESETS = {
     "sample": SizePreset("sample", 576, 324, 256, 0.3, 75),
     # benchmarks: larger images, generated on demand
     "bench": SizePreset("bench", 960, 540, 576, 0.5, 85),
+    # the EgoHumans release's own sizes: GoPro exo 3840x2160, Aria RGB 1408x1408, SLAM 640x480
+    # (benchmarks/pipeline_scale.py costs the image-bound stages on a short clip of it)
+    "full": SizePreset("full", 3840, 2160, 1408, 1.0, 90),
 }
 
 

@@ -9,8 +9,9 @@ module of a few lines (see ``manifest.py``):
         return poses
 
 It fixes what every annotation asset shares: the ``clips`` partitions, the ``annotation``
-group, the owners, the product IO manager (Parquet) and a ``code_version`` (required, so the UI
-can tell which products are stale after a change in the stage's code).
+group, the owners, the product IO manager (Parquet), a ``code_version`` (required, so the UI
+can tell which products are stale after a change in the stage's code), and the start / end lines
+and stage progress of ``eh_assets.progress``.
 
 Asset modules must not use ``from __future__ import annotations``: Dagster inspects the
 annotations of ``context`` and of resource parameters at definition time.
@@ -24,6 +25,7 @@ from typing import Any
 import dagster as dg
 
 from eh_assets.defs.partitions import clips_partitions
+from eh_assets.progress import timed
 
 ANNOTATION_GROUP = "annotation"
 OWNERS = ["team:egohumans"]
@@ -38,7 +40,7 @@ def clip_asset(
     The asset's description is its docstring; ``kinds`` adds to ``{"python", "parquet"}`` (at
     most 10 in all, Dagster's limit).
     """
-    return dg.asset(
+    decorate = dg.asset(
         partitions_def=clips_partitions,
         group_name=ANNOTATION_GROUP,
         owners=OWNERS,
@@ -47,4 +49,6 @@ def clip_asset(
         kinds={"python", "parquet", *kinds},
         **asset_kwargs,
     )
+    # Start / end lines with elapsed time and the long stages' progress (eh_assets.progress).
+    return lambda fn: decorate(timed(fn))
 

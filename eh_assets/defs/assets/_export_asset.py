@@ -15,6 +15,7 @@ from typing import Any
 import dagster as dg
 
 from eh_assets.defs.assets._clip_asset import OWNERS, PRODUCT_IO_MANAGER_KEY
+from eh_assets.progress import timed
 from eh_assets.defs.checks import Bar, bar_check
 from eh_assets.defs.metadata import markdown_table
 from eh_assets.defs.partitions import clips_partitions
@@ -34,7 +35,7 @@ def export_asset(*, code_version: str, kinds: Iterable[str] = (), **asset_kwargs
                                   description="the export wrote at least one file and no empty one")
         return dg.asset(partitions_def=clips_partitions, group_name=EXPORTS_GROUP, owners=OWNERS,
                         io_manager_key=PRODUCT_IO_MANAGER_KEY, code_version=code_version,
-                        kinds={"python", *kinds}, check_specs=[check], **asset_kwargs)(fn)
+                        kinds={"python", *kinds}, check_specs=[check], **asset_kwargs)(timed(fn))
     return decorate
 
 

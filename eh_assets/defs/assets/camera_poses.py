@@ -19,6 +19,7 @@ from eh_core.calibration.solve import solve_camera_poses_with_report
 from eh_core.camera_poses import CameraPoses
 from eh_core.capture import ClipManifest
 from eh_core.human_limits import HEAD_HEIGHT_MAX_M, HEAD_HEIGHT_MIN_M
+from eh_core.native_log import counting
 
 ASSET = "camera_poses"
 CHECK_REPROJECTION = "exo_reprojection_error"
@@ -141,7 +142,8 @@ def camera_poses(context: dg.AssetExecutionContext, config: CameraPosesConfig, c
     device's VIO frame (metric, z up), the ground plane fitted to the SfM points at z = 0; every
     ego stream per frame from its aligned VIO. Uses a solved colmap/workplace when present."""
     settings = dataclasses.replace(config.settings(), scratch_root=_scratch_root(context))
-    poses, report = solve_camera_poses_with_report(clip_manifest, settings)
+    with counting() as native_log:  # pycolmap's glog lines, logged at $EH_CERES_LOG_LEVEL (default DEBUG)
+        poses, report = solve_camera_poses_with_report(clip_manifest, settings)
     rows = [(d, len(report.ego_images[d]), len(report.registered_ego[d]), report.device_inliers[d],
              f"{poses.devices[d]['inlier_ratio']:.2f}", f"{report.device_scale[d]:.4f}")
             for d in poses.devices]
@@ -163,6 +165,7 @@ def camera_poses(context: dg.AssetExecutionContext, config: CameraPosesConfig, c
         "device_table": markdown_table(("device", "rgb frames in SfM", "registered", "inliers", "inlier ratio",
                                         "scale VIO->world"), rows),
         **{f"seconds_{k}": float(v) for k, v in report.seconds.items()},
+        **native_log.as_metadata(),
     }
     yield dg.Output(poses, metadata=metadata)
     yield from _checks(poses, report, config, clip_manifest)

@@ -12,6 +12,7 @@ from pydantic import Field
 from eh_assets.defs.assets._clip_asset import OWNERS, PRODUCT_IO_MANAGER_KEY
 from eh_assets.cli.instance import GPU_POOL
 from eh_assets.defs.metadata import markdown_table
+from eh_assets.progress import timed
 from eh_core.boxes import Boxes2D
 from eh_core.camera_poses import CameraPoses
 from eh_core.capture import ClipManifest
@@ -40,6 +41,7 @@ class EgoFormerEvaluationConfig(dg.Config):
     check_specs=[dg.AssetCheckSpec(CHECK_SCORED, asset="egoformer_evaluation",
                                    description="Every test clip had instances to score.")],
 )
+@timed  # start / end lines, stage progress (eh_assets.progress)
 def egoformer_evaluation(context: dg.AssetExecutionContext, config: EgoFormerEvaluationConfig,
                          clip_manifest: dict[str, ClipManifest], camera_poses: dict[str, CameraPoses],
                          boxes_2d: dict[str, Boxes2D], poses_2d: dict[str, Poses2D],

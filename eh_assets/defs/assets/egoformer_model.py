@@ -15,6 +15,7 @@ from eh_assets.defs.assets._clip_asset import OWNERS, PRODUCT_IO_MANAGER_KEY
 from eh_assets.defs.checks import Bar, bar_check
 from eh_assets.defs.io_manager import asset_folder
 from eh_assets.defs.metadata import markdown_table
+from eh_assets.progress import timed
 from eh_core.boxes import Boxes2D
 from eh_core.camera_poses import CameraPoses
 from eh_core.capture import ClipManifest
@@ -68,6 +69,7 @@ def _device(config: EgoFormerModelConfig) -> str:
     check_specs=[dg.AssetCheckSpec(CHECK_LOSS, asset="egoformer_model",
                                    description="The total training loss went down from the first to the last epoch.")],
 )
+@timed  # start / end lines, stage progress (eh_assets.progress)
 def egoformer_model(context: dg.AssetExecutionContext, config: EgoFormerModelConfig,
                     clip_manifest: dict[str, ClipManifest], camera_poses: dict[str, CameraPoses],
                     boxes_2d: dict[str, Boxes2D], poses_2d: dict[str, Poses2D],

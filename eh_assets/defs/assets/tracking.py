@@ -13,6 +13,7 @@ from eh_assets.defs.assets._clip_asset import OWNERS, PRODUCT_IO_MANAGER_KEY
 from eh_assets.defs.checks import Bar, bar_check, not_measured
 from eh_assets.cli.instance import GPU_POOL
 from eh_assets.defs.partitions import clips_partitions
+from eh_assets.progress import timed
 from eh_core.camera_poses import CameraPoses
 from eh_core.capture import ClipManifest
 from eh_core.capture.estimates import read_detections
@@ -74,6 +75,7 @@ def _tracking_config(config: EgoTracksConfig) -> EgoTrackingConfig:
     check_specs=[dg.AssetCheckSpec(CHECK_TRACKS, asset="egoformer_tracks",
                                    description="Each tracker produced tracks on this test clip.")],
 )
+@timed  # start / end lines, stage progress (eh_assets.progress)
 def egoformer_tracks(context: dg.AssetExecutionContext, config: EgoTracksConfig, clip_manifest: ClipManifest,
                      camera_poses: CameraPoses, egoformer_model: EgoFormerModel):
     """Every tracker on the ego RGB detections (estimates/detections.parquet) of every wearer of a
@@ -121,6 +123,7 @@ class TrackingBenchmarkConfig(dg.Config):
     check_specs=[dg.AssetCheckSpec(CHECK_ALL_CLIPS, asset="tracking_benchmark",
                                    description="Each tracker produced tracks on every test clip.")],
 )
+@timed  # start / end lines, stage progress (eh_assets.progress)
 def tracking_benchmark(context: dg.AssetExecutionContext, config: TrackingBenchmarkConfig,
                        egoformer_tracks: dict[str, EgoTracks]):
     """The paper's Table 1 over every test clip with ground truth: IDF1, MOTA, MOTP, FP, FN, IDs, Rcll, Prcn, plus
