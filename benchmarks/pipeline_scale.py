@@ -1,0 +1,325 @@
+"""How every annotation asset's cost grows with frames, exo cameras, people and image size.
+
+    .venv/bin/python benchmarks/pipeline_scale.py                 # every point, smallest first
+    .venv/bin/python benchmarks/pipeline_scale.py --axis frames   # one axis
+    .venv/bin/python benchmarks/pipeline_scale.py --quick         # tiny clips: the plumbing in a few minutes
+
+One axis at a time around a base clip (tagging, seed 1, 60 frames, 6 exo, 3 people, ``sample``):
+frames 60 / 150 / 300 / 600; exo cameras 6 / 10 / 15; people 2 / 3 / 4; size ``sample`` /
+``bench``; plus the ``full`` preset (the release's image sizes) on a 20-frame clip, to cost the
+image-bound stages. Clips are synthesized once (``eh synth``) into ``build/pipeline_scale/clips/``;
+each point is annotated (every annotation asset, through ``meshes``) in a fresh process on a fresh
+ephemeral Dagster instance, and its figures are cached in ``build/pipeline_scale/results/`` (``--fresh``
+redoes them). Per asset: wall time, CPU time (the process's, so the figure that does not depend on
+what else runs on the shared machine) and peak resident memory, from ``eh_assets.progress``'s end
+lines. Per axis, each asset's growth exponent b of ``t ~ x^b`` (least squares on log-log, CPU time).
+
+Prints the tables and writes ``docs/performance.md`` (tables, exponents, plots under
+``docs/performance/``) unless ``--no-docs``. A point that does not finish within ``--timeout``
+minutes is reported as not measured.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_WORK = ROOT / "build" / "pipeline_scale"
+ASSETS = ("clip_manifest", "camera_poses", "cylinders", "boxes_2d", "poses_2d", "poses_3d", "poses_3d_refined",
+          "meshes")
+
+
+@dataclasses.dataclass(frozen=True)
+class Point:
+    """One clip of the sweep."""
+
+    frames: int = 60
+    exo: int = 6
+    people: int = 3
+    size: str = "sample"
+    scene: str = "tagging"
+    seed: int = 1
+
+    @property
+    def name(self) -> str:
+        return f"{self.scene}_s{self.seed}_f{self.frames}_exo{self.exo:02d}_p{self.people}_{self.size}"
+
+    def cost(self) -> float:
+        """A rough order: pixels x frames (smaller points run first)."""
+        pixels = {"tiny": 0.03, "sample": 0.25, "bench": 0.7, "full": 9.0}.get(self.size, 1.0)
+        return self.frames * (self.exo + self.people) * pixels
+
+
+BASE = Point()
+AXES: dict[str, list[Point]] = {
+    "frames": [dataclasses.replace(BASE, frames=t) for t in (60, 150, 300, 600)],
+    "exo": [dataclasses.replace(BASE, exo=e) for e in (6, 10, 15)],
+    "people": [dataclasses.replace(BASE, people=p) for p in (2, 3, 4)],
+    "size": [dataclasses.replace(BASE, size=s) for s in ("sample", "bench")],
+    "full": [dataclasses.replace(BASE, frames=20, size="full")],
+}
+# the smallest clips SfM still solves (``tiny`` images give it too few matches)
+QUICK_BASE = Point(frames=12, exo=4, people=2, size="sample")
+QUICK_AXES: dict[str, list[Point]] = {
+    "frames": [dataclasses.replace(QUICK_BASE, frames=t) for t in (12, 24)],
+    "exo": [dataclasses.replace(QUICK_BASE, exo=e) for e in (4, 6)],
+}
+AXIS_VALUE = {"frames": "frames", "exo": "exo", "people": "people", "size": "size", "full": "size"}
+
+
+# ------------------------------------------------------------------------------------ one point
+def ensure_clip(point: Point, clips_root: Path) -> tuple[Path, float]:
+    """The point's capture folder (synthesized when missing) and the seconds it took (0: cached)."""
+    from eh_core.synth import synthesize
+
+    out = clips_root / point.name
+    if (out / "metadata.json").is_file():
+        return out, 0.0
+    t0 = time.perf_counter()
+    synthesize(out, point.scene, seed=point.seed, frames=point.frames, people=point.people, exo=point.exo,
+               size=point.size)
+    return out, time.perf_counter() - t0
+
+
+class _EndLines(logging.Handler):
+    """Collects ``eh_assets.progress``'s end records (asset, status, wall_s, cpu_s, peak_rss_mb)."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.INFO)
+        self.rows: list[dict] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if getattr(record, "status", "") in ("done", "failed"):
+            self.rows.append({k: getattr(record, k) for k in ("asset", "clip", "status", "wall_s", "cpu_s",
+                                                                "peak_rss_mb")})
+
+
+def measure(point: Point, work: Path, only: tuple[str, ...] = ("meshes",)) -> dict:
+    """Synthesizes (or reuses) the clip and annotates it in this process on a fresh ephemeral
+    instance and storage; per-asset figures and the whole run's."""
+    import shutil
+
+    import dagster as dg
+
+    from eh_assets.cli.annotate_runner import annotate_clips, find_clips
+    from eh_assets.progress import LOGGER
+
+    clips_root = work / "clips"
+    clip_dir, synth_s = ensure_clip(point, clips_root)
+    storage = work / "storage" / point.name
+    shutil.rmtree(storage, ignore_errors=True)
+    handler = _EndLines()
+    LOGGER.addHandler(handler)
+    LOGGER.setLevel(logging.INFO)
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    try:
+        with dg.DagsterInstance.ephemeral() as instance:
+            key = next(iter(find_clips(clips_root, [point.name])))
+            outcomes = annotate_clips(instance, clips_root, [key], storage_root=storage, only=only)
+    finally:
+        LOGGER.removeHandler(handler)
+    failed = [f"{o.asset}: {o.error}" for o in outcomes if o.status == "failed" and ":" not in o.asset]
+    return {"point": dataclasses.asdict(point), "name": point.name, "synth_s": synth_s,
+            "wall_s": time.perf_counter() - wall0, "cpu_s": time.process_time() - cpu0,
+            "assets": {r["asset"]: r for r in handler.rows}, "failed": failed, "clip_dir": str(clip_dir)}
+
+
+def run_point(point: Point, work: Path, fresh: bool, timeout_min: float, only: tuple[str, ...]) -> dict | None:
+    """The point's figures: cached, or measured in a child process (its own peak memory); None
+    when it did not finish within ``timeout_min``."""
+    path = work / "results" / f"{point.name}.json"
+    if path.is_file() and not fresh:
+        return json.loads(path.read_text())
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cmd = [sys.executable, __file__, "--one", json.dumps(dataclasses.asdict(point)), "--work", str(work),
+           "--only", *only]
+    t0 = time.perf_counter()
+    print(f"# {point.name}: running", flush=True)
+    try:
+        subprocess.run(cmd, check=True, timeout=timeout_min * 60, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    except subprocess.TimeoutExpired:
+        print(f"# {point.name}: not finished in {timeout_min:g} min: not measured", flush=True)
+        return None
+    except subprocess.CalledProcessError as exc:
+        print(f"# {point.name}: failed ({exc.returncode})", flush=True)
+        return None
+    print(f"# {point.name}: {time.perf_counter() - t0:.0f} s", flush=True)
+    return json.loads(path.read_text())
+
+
+# ------------------------------------------------------------------------------------ analysis
+def exponent(xs, ys) -> float:
+    """b of y ~ x^b by least squares on log-log (NaN with fewer than 2 usable points)."""
+    pts = [(math.log(x), math.log(y)) for x, y in zip(xs, ys) if x > 0 and y and y > 0]
+    if len(pts) < 2 or len({p[0] for p in pts}) < 2:
+        return float("nan")
+    a = np.array(pts)
+    return float(np.polyfit(a[:, 0], a[:, 1], 1)[0])
+
+
+def axis_table(axis: str, results: dict[str, dict], points: list[Point], key: str = "cpu_s") -> dict:
+    """Per asset: the value of ``key`` at each measured point of ``axis`` and the exponent."""
+    measured = [p for p in points if p.name in results]
+    xs = [getattr(p, AXIS_VALUE[axis]) for p in measured]
+    rows = {}
+    for asset in [*ASSETS, "total"]:
+        ys = [(_total(results[p.name], key) if asset == "total" else
+               results[p.name]["assets"].get(asset, {}).get(key)) for p in measured]
+        rows[asset] = {"values": ys, "exponent": exponent(xs, ys) if axis in ("frames", "exo", "people") else
+                       float("nan")}
+    return {"xs": xs, "rows": rows}
+
+
+def _total(result: dict, key: str) -> float:
+    return float(sum(a.get(key, 0.0) for a in result["assets"].values())) if key != "peak_rss_mb" else float(
+        max((a.get(key, 0.0) for a in result["assets"].values()), default=0.0))
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return "-" if math.isnan(v) else (f"{v:.2f}" if abs(v) < 10 else f"{v:.0f}")
+    return str(v)
+
+
+def markdown(axis: str, results: dict[str, dict], points: list[Point]) -> str:
+    measured = [p for p in points if p.name in results]
+    if not measured:
+        return f"Axis `{axis}`: no point measured.\n"
+    cpu, wall, rss = (axis_table(axis, results, points, k) for k in ("cpu_s", "wall_s", "peak_rss_mb"))
+    xs = cpu["xs"]
+    grow = axis in ("frames", "exo", "people")
+    head = ["asset", *[f"CPU s @{x}" for x in xs], *(["b (CPU)"] if grow else []), *[f"wall s @{x}" for x in xs],
+            *(["b (wall)"] if grow else []), f"peak MB @{xs[-1]}"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for asset in [*ASSETS, "total"]:
+        c, w, r = cpu["rows"][asset], wall["rows"][asset], rss["rows"][asset]
+        cells = [asset, *map(_fmt, c["values"]), *([_fmt(c["exponent"])] if grow else []),
+                 *map(_fmt, w["values"]), *([_fmt(w["exponent"])] if grow else []), _fmt(r["values"][-1])]
+        lines.append("| " + " | ".join(cells) + " |")
+    missing = [p.name for p in points if p.name not in results]
+    if missing:
+        lines.append(f"\nNot measured (did not finish or not run): {', '.join(missing)}.")
+    return "\n".join(lines) + "\n"
+
+
+def plot(axis: str, results: dict[str, dict], points: list[Point], out: Path) -> Path | None:
+    """CPU time per asset against the axis, log-log; None when fewer than 2 points."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    table = axis_table(axis, results, points, "cpu_s")
+    if len(table["xs"]) < 2:
+        return None
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for asset in [*ASSETS, "total"]:
+        ys = table["rows"][asset]["values"]
+        pts = [(x, y) for x, y in zip(table["xs"], ys) if y]
+        if len(pts) >= 2:
+            b = table["rows"][asset]["exponent"]
+            ax.plot(*zip(*pts), marker="o", lw=2.5 if asset == "total" else 1.2,
+                    label=f"{asset} (b={b:.2f})" if not math.isnan(b) else asset)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel({"frames": "frames", "exo": "exo cameras", "people": "people"}[axis])
+    ax.set_ylabel("CPU seconds")
+    ax.set_xticks(table["xs"], [str(x) for x in table["xs"]])
+    ax.set_title(f"CPU time per asset against {axis} (log-log)")
+    ax.legend(fontsize=7, loc="upper left")
+    ax.grid(True, which="both", alpha=0.3)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def report(results: dict[str, dict], axes: dict[str, list[Point]], docs: Path | None, command: str) -> str:
+    """The tables (printed) and, with ``docs``, the generated part of docs/performance.md + plots."""
+    parts = []
+    for axis, points in axes.items():
+        parts.append(f"### Axis `{axis}`\n\n" + markdown(axis, results, points))
+    text = "\n".join(parts)
+    if docs is not None:
+        images = []
+        for axis in ("frames", "exo", "people"):
+            if axis in axes:
+                png = plot(axis, results, axes[axis], docs.parent / "performance" / f"cpu_vs_{axis}.png")
+                if png is not None:
+                    images.append(f"![CPU time per asset against {axis}](performance/{png.name})")
+        generated = (f"<!-- generated by `{command}` -->\n\n" + text + "\n" + "\n\n".join(images) + "\n")
+        write_generated(docs, generated)
+    return text
+
+
+BEGIN, END = "<!-- pipeline_scale: begin -->", "<!-- pipeline_scale: end -->"
+
+
+def write_generated(docs: Path, generated: str) -> None:
+    """Replaces the text between the markers of ``docs`` (created with them when missing), atomically."""
+    old = docs.read_text() if docs.is_file() else f"# Performance\n\n{BEGIN}\n{END}\n"
+    if BEGIN not in old:
+        old += f"\n{BEGIN}\n{END}\n"
+    head, rest = old.split(BEGIN, 1)
+    tail = rest.split(END, 1)[1] if END in rest else ""
+    tmp = docs.with_name(f".{docs.name}.tmp")
+    docs.parent.mkdir(parents=True, exist_ok=True)
+    tmp.write_text(f"{head}{BEGIN}\n{generated}{END}{tail}")
+    tmp.replace(docs)
+
+
+# ------------------------------------------------------------------------------------ main
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--axis", action="append", choices=sorted(AXES), help="only these axes (repeatable)")
+    ap.add_argument("--quick", action="store_true", help="small clips (12-24 frames, 4-6 exo, 2 people, sample size): the plumbing")
+    ap.add_argument("--work", type=Path, default=DEFAULT_WORK)
+    ap.add_argument("--fresh", action="store_true", help="re-measure cached points")
+    ap.add_argument("--timeout", type=float, default=60.0, help="minutes per point (default 60)")
+    ap.add_argument("--max-cost", type=float, default=float("inf"), help="skip points costlier than this (Point.cost)")
+    ap.add_argument("--docs", type=Path, default=ROOT / "docs" / "performance.md")
+    ap.add_argument("--no-docs", action="store_true")
+    ap.add_argument("--only", nargs="+", default=["meshes"], help=argparse.SUPPRESS)
+    ap.add_argument("--one", help=argparse.SUPPRESS)  # the child process of one point
+    args = ap.parse_args(argv)
+    if args.one:
+        point = Point(**json.loads(args.one))
+        result = measure(point, args.work, tuple(args.only))
+        out = args.work / "results" / f"{point.name}.json"
+        tmp = out.with_name(f".{out.name}.tmp")
+        tmp.write_text(json.dumps(result, indent=1))
+        tmp.replace(out)
+        return 0
+    axes = QUICK_AXES if args.quick else {a: p for a, p in AXES.items() if not args.axis or a in args.axis}
+    work = args.work / "quick" if args.quick else args.work
+    todo = sorted({p for pts in axes.values() for p in pts}, key=Point.cost)
+    results = {}
+    for point in todo:
+        if point.cost() > args.max_cost:
+            print(f"# {point.name}: skipped (cost {point.cost():.0f} > --max-cost)", flush=True)
+            continue
+        r = run_point(point, work, args.fresh, args.timeout, tuple(args.only))
+        if r is not None:
+            results[point.name] = r
+    command = "benchmarks/pipeline_scale.py" + (" --quick" if args.quick else "") + "".join(
+        f" --axis {a}" for a in (args.axis or []))
+    print(report(results, axes, None if args.no_docs or args.quick else args.docs, command))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
