@@ -199,7 +199,13 @@ def match_to_model(features: FrameFeatures, model: ModelDescriptors, ratio: floa
     best_point, best_d2, second_d2 = [], [], []
     for start in range(0, len(query_desc), chunk):
         q = query_desc[start:start + chunk]
-        d2 = np.einsum("ij,ij->i", q, q)[:, None] + train_sq[None, :] - 2.0 * (q @ train.T)
+        # |q|^2 + |t|^2 - 2 q.t, the same operations as written out, with one temporary fewer
+        # (2 x is exact): the float32 values are bit-identical.
+        d2 = np.add(np.einsum("ij,ij->i", q, q)[:, None], train_sq[None, :])
+        gram = q @ train.T
+        gram *= 2.0
+        d2 -= gram
+        del gram
         rows = np.arange(len(q))
         best = np.argmin(d2, axis=1)
         p = point_of[best]
