@@ -67,7 +67,7 @@ AXES: dict[str, list[Point]] = {
     "exo": [dataclasses.replace(BASE, exo=e) for e in (6, 10, 15)],
     "people": [dataclasses.replace(BASE, people=p) for p in (2, 3, 4)],
     "size": [dataclasses.replace(BASE, size=s) for s in ("sample", "bench")],
-    "full": [dataclasses.replace(BASE, frames=20, size="full")],
+    "full": [dataclasses.replace(BASE, frames=10, people=2, size="full"), dataclasses.replace(BASE, frames=10, people=2)],
 }
 # the smallest clips SfM still solves (``tiny`` images give it too few matches)
 QUICK_BASE = Point(frames=12, exo=4, people=2, size="sample")
@@ -253,8 +253,9 @@ def report(results: dict[str, dict], axes: dict[str, list[Point]], docs: Path | 
     parts = []
     for axis, points in axes.items():
         parts.append(f"### Axis `{axis}`\n\n" + markdown(axis, results, points))
-    parts.append(f"### Extrapolated: {RELEASE.frames} frames, {RELEASE.exo} exo, {RELEASE.people} people, "
-                 f"`{RELEASE.size}` size (EXTRAPOLATION, not measured)\n\n" + extrapolate(results, axes))
+    for target in (GOAL, RELEASE):
+        parts.append(f"### Extrapolated: {target.frames} frames, {target.exo} exo, {target.people} people, "
+                     f"`{target.size}` size (EXTRAPOLATION, not measured)\n\n" + extrapolate(results, axes, target))
     text = "\n".join(parts)
     if docs is not None:
         images = []
@@ -270,6 +271,8 @@ def report(results: dict[str, dict], axes: dict[str, list[Point]], docs: Path | 
 
 # The release sequence extrapolated to (docs/performance.md): 3 minutes at 20 fps, 15 exo, 4 people, full size.
 RELEASE = Point(frames=3600, exo=15, people=4, size="full")
+# issue 15's goal: 30 s at 20 fps, 15 exo, 4 people, bench size, under 10 minutes on 2 cores
+GOAL = Point(frames=600, exo=15, people=4, size="bench")
 
 
 def extrapolate(results: dict[str, dict], axes: dict[str, list[Point]], target: Point = RELEASE) -> str:
@@ -279,7 +282,7 @@ def extrapolate(results: dict[str, dict], axes: dict[str, list[Point]], target: 
     pixel ratio, marked) at the base clip's counts. Every figure of it is an extrapolation."""
     if BASE.name not in results:
         return "No extrapolation: the base point was not measured.\n"
-    full = next((p for p in AXES["full"] if p.name in results), None)
+    full = next((p for p in AXES["full"] if p.size == "full" and p.name in results), None)
     small = dataclasses.replace(full, size="sample") if full is not None else None
     bench = dataclasses.replace(BASE, size="bench")
     rows, total, notes = [], 0.0, set()
@@ -292,23 +295,14 @@ def extrapolate(results: dict[str, dict], axes: dict[str, list[Point]], target: 
             b = axis_table(axis, results, axes.get(axis, AXES[axis]))["rows"][asset]["exponent"] if axis in axes else float("nan")
             if math.isnan(b):
                 b, mark = 1.0, "*"
-                notes.add("* exponent not measured: 1 assumed")
+                notes.add("(*) exponent not measured on this axis: 1 assumed")
             else:
                 mark = ""
             factors.append((getattr(target, axis) / getattr(BASE, axis)) ** b)
             factors[-1] = (factors[-1], f"{b:.2f}{mark}")
-        size_factor, size_note = 1.0, "1 (not measured)"
-        if full is not None and small is not None and small.name in results:
-            a = results[full.name]["assets"].get(asset, {}).get("cpu_s")
-            c = results[small.name]["assets"].get(asset, {}).get("cpu_s")
-            if a and c:
-                size_factor, size_note = a / c, f"{a / c:.1f} (full/sample, measured)"
-        elif bench.name in results:
-            a = results[bench.name]["assets"].get(asset, {}).get("cpu_s")
-            if a:
-                px = (3840 * 2160) / (960 * 540)
-                size_factor, size_note = a / t * px, f"{a / t * px:.1f} (bench/sample x {px:.0f}, pixels; †)"
-                notes.add("† full-size factor not measured: bench/sample ratio scaled by the exo pixel count")
+        size_factor, size_note = _size_factor(results, asset, target.size, full, small, bench, t)
+        if "†" in size_note:
+            notes.add("† full-size factor not measured: bench/sample ratio scaled by the exo pixel count")
         est = t
         for f, _ in factors:
             est *= f
@@ -319,6 +313,26 @@ def extrapolate(results: dict[str, dict], axes: dict[str, list[Point]], target: 
             "|---|---|---|---|---|---|---|\n")
     text = head + "\n".join(rows) + f"\n| **total** | | | | | | **{total / 60:.0f}** |\n"
     return text + ("\n" + "; ".join(sorted(notes)) + "\n" if notes else "")
+
+
+def _size_factor(results, asset, size, full, small, bench, t_base) -> tuple[float, str]:
+    """CPU time at ``size`` over CPU time at ``sample`` for ``asset``, measured where possible."""
+    if size == "sample":
+        return 1.0, "1"
+    if size == "bench" and bench.name in results:
+        a = results[bench.name]["assets"].get(asset, {}).get("cpu_s")
+        return (a / t_base, f"{a / t_base:.2f} (bench/sample, measured)") if a else (1.0, "1 (not measured)")
+    if size == "full" and full is not None and small is not None and small.name in results:
+        a = results[full.name]["assets"].get(asset, {}).get("cpu_s")
+        c = results[small.name]["assets"].get(asset, {}).get("cpu_s")
+        if a and c:
+            return a / c, f"{a / c:.1f} (full/sample at {full.frames} frames, measured)"
+    if size == "full" and bench.name in results:
+        a = results[bench.name]["assets"].get(asset, {}).get("cpu_s")
+        if a:
+            px = (3840 * 2160) / (960 * 540)
+            return a / t_base * px, f"{a / t_base * px:.1f} (bench/sample x {px:.0f}; †)"
+    return 1.0, "1 (not measured)"
 
 
 BEGIN, END = "<!-- pipeline_scale: begin -->", "<!-- pipeline_scale: end -->"

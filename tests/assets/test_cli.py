@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.metadata
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -46,9 +47,12 @@ def test_annotate_registers_materializes_and_summarizes(env):
     lines = result.output.splitlines()
     rows = [line.split() for line in lines if line.startswith("clip_manifest ")]
     assert [(r[1], r[2]) for r in rows] == [("tagging-clip_a", "materialized"), ("tagging-clip_b", "materialized")]
-    assert "frames=2" in lines[lines.index(next(x for x in lines if "tagging-clip_a" in x))]
+    assert "frames=2" in next(x for x in lines if x.startswith("clip_manifest ") and "tagging-clip_a" in x)
     assert "views=6" in result.output  # clip_b: 3 exo + 1 Aria x 3 streams
     assert "4/4 succeeded over 2 clip(s)" in result.output  # 2 x (clip_manifest + its images_valid check)
+    # a line as each asset x clip starts and ends, with its elapsed time (eh_assets.progress)
+    assert re.search(r"clip_manifest \[tagging-clip_a\] started\n", result.output)
+    assert re.search(r"clip_manifest \[tagging-clip_b\] done in \d+\.\d s \(CPU \d+\.\d s, peak RSS \d+ MB\)", result.output)
     assert (env / "storage" / "clip_manifest" / "tagging-clip_b.parquet").is_file()
     assert (env / "home" / "dagster.yaml").is_symlink()
     with dg.DagsterInstance.from_config(str(env / "home")) as instance:  # persistent: readable afterwards
