@@ -360,6 +360,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fresh", action="store_true", help="re-measure cached points")
     ap.add_argument("--timeout", type=float, default=60.0, help="minutes per point (default 60)")
     ap.add_argument("--max-cost", type=float, default=float("inf"), help="skip points costlier than this (Point.cost)")
+    ap.add_argument("--cached", action="store_true", help="run nothing: report the points already measured")
     ap.add_argument("--docs", type=Path, default=ROOT / "docs" / "performance.md")
     ap.add_argument("--no-docs", action="store_true")
     ap.add_argument("--only", nargs="+", default=["meshes"], help=argparse.SUPPRESS)
@@ -381,11 +382,15 @@ def main(argv: list[str] | None = None) -> int:
         if point.cost() > args.max_cost:
             print(f"# {point.name}: skipped (cost {point.cost():.0f} > --max-cost)", flush=True)
             continue
-        r = run_point(point, work, args.fresh, args.timeout, tuple(args.only))
+        cached = work / "results" / f"{point.name}.json"
+        if args.cached:
+            r = json.loads(cached.read_text()) if cached.is_file() else None
+        else:
+            r = run_point(point, work, args.fresh, args.timeout, tuple(args.only))
         if r is not None:
             results[point.name] = r
     command = "benchmarks/pipeline_scale.py" + (" --quick" if args.quick else "") + "".join(
-        f" --axis {a}" for a in (args.axis or []))
+        f" --axis {a}" for a in (args.axis or [])) + (" --cached" if args.cached else "")
     print(report(results, axes, None if args.no_docs or args.quick else args.docs, command))
     return 0
 
