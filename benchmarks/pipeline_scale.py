@@ -68,6 +68,8 @@ AXES: dict[str, list[Point]] = {
     "people": [dataclasses.replace(BASE, people=p) for p in (2, 3, 4)],
     "size": [dataclasses.replace(BASE, size=s) for s in ("sample", "bench")],
     "full": [dataclasses.replace(BASE, frames=10, people=2, size="full"), dataclasses.replace(BASE, frames=10, people=2)],
+    # the full point's sample twin and the 2-person point: frames 10 -> 60 at 2 people
+    "frames_p2": [dataclasses.replace(BASE, frames=t, people=2) for t in (10, 60)],
 }
 # the smallest clips SfM still solves (``tiny`` images give it too few matches)
 QUICK_BASE = Point(frames=12, exo=4, people=2, size="sample")
@@ -75,7 +77,9 @@ QUICK_AXES: dict[str, list[Point]] = {
     "frames": [dataclasses.replace(QUICK_BASE, frames=t) for t in (12, 24)],
     "exo": [dataclasses.replace(QUICK_BASE, exo=e) for e in (4, 6)],
 }
-AXIS_VALUE = {"frames": "frames", "exo": "exo", "people": "people", "size": "size", "full": "size"}
+AXIS_VALUE = {"frames": "frames", "exo": "exo", "people": "people", "size": "size", "full": "size",
+              "frames_p2": "frames"}
+GROWTH = ("frames", "exo", "people")  # the axes with a growth exponent
 
 
 # ------------------------------------------------------------------------------------ one point
@@ -176,8 +180,7 @@ def axis_table(axis: str, results: dict[str, dict], points: list[Point], key: st
     for asset in [*ASSETS, "total"]:
         ys = [(_total(results[p.name], key) if asset == "total" else
                results[p.name]["assets"].get(asset, {}).get(key)) for p in measured]
-        rows[asset] = {"values": ys, "exponent": exponent(xs, ys) if axis in ("frames", "exo", "people") else
-                       float("nan")}
+        rows[asset] = {"values": ys, "exponent": exponent(xs, ys) if AXIS_VALUE[axis] in GROWTH else float("nan")}
     return {"xs": xs, "rows": rows}
 
 
@@ -200,7 +203,7 @@ def markdown(axis: str, results: dict[str, dict], points: list[Point]) -> str:
         return f"Axis `{axis}`: no point measured.\n"
     cpu, wall, rss = (axis_table(axis, results, points, k) for k in ("cpu_s", "wall_s", "peak_rss_mb"))
     xs = cpu["xs"]
-    grow = axis in ("frames", "exo", "people")
+    grow = AXIS_VALUE[axis] in GROWTH
     head = ["asset", *[f"CPU s @{x}" for x in xs], *(["b (CPU)"] if grow else []), *[f"wall s @{x}" for x in xs],
             *(["b (wall)"] if grow else []), f"peak MB @{xs[-1]}"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -235,7 +238,7 @@ def plot(axis: str, results: dict[str, dict], points: list[Point], out: Path) ->
                     label=f"{asset} (b={b:.2f})" if not math.isnan(b) else asset)
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel({"frames": "frames", "exo": "exo cameras", "people": "people"}[axis])
+    ax.set_xlabel({"frames": "frames", "exo": "exo cameras", "people": "people"}[AXIS_VALUE[axis]])
     ax.set_ylabel("CPU seconds")
     ax.set_xticks(table["xs"], [str(x) for x in table["xs"]])
     ax.set_title(f"CPU time per asset against {axis} (log-log)")
@@ -259,8 +262,8 @@ def report(results: dict[str, dict], axes: dict[str, list[Point]], docs: Path | 
     text = "\n".join(parts)
     if docs is not None:
         images = []
-        for axis in ("frames", "exo", "people"):
-            if axis in axes:
+        for axis in axes:
+            if AXIS_VALUE[axis] in GROWTH:
                 png = plot(axis, results, axes[axis], docs.parent / "performance" / f"cpu_vs_{axis}.png")
                 if png is not None:
                     images.append(f"![CPU time per asset against {axis}](performance/{png.name})")
@@ -291,8 +294,19 @@ def extrapolate(results: dict[str, dict], axes: dict[str, list[Point]], target: 
         if not t:
             continue
         factors = []
-        for axis in ("frames", "exo", "people"):
-            b = axis_table(axis, results, axes.get(axis, AXES[axis]))["rows"][asset]["exponent"] if axis in axes else float("nan")
+        for axis in GROWTH:
+            b = axis_table(axis, results, AXES[axis])["rows"][asset]["exponent"]
+            if math.isnan(b) and axis == "frames":  # frames 10 -> 60 at 2 people where 150+ is missing
+                b = axis_table("frames_p2", results, AXES["frames_p2"])["rows"][asset]["exponent"]
+                if not math.isnan(b):
+                    notes.add("(‡) frames exponent from 10 -> 60 frames at 2 people (the 150-600 frame points "
+                              "were not measured)")
+                    factors.append(((getattr(target, axis) / getattr(BASE, axis)) ** b, f"{b:.2f}‡"))
+                    continue
+            if not math.isnan(b) and b < 0:  # more of something cannot make a stage cheaper: clip variation
+                notes.add("(§) measured exponent below 0 (clip-to-clip variation): 0 used")
+                factors.append((1.0, f"{b:.2f}§"))
+                continue
             if math.isnan(b):
                 b, mark = 1.0, "*"
                 notes.add("(*) exponent not measured on this axis: 1 assumed")
