@@ -228,7 +228,7 @@ def plot(axis: str, results: dict[str, dict], points: list[Point], out: Path) ->
     table = axis_table(axis, results, points, "cpu_s")
     if len(table["xs"]) < 2:
         return None
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    fig, ax = plt.subplots(figsize=(8.0, 4.2))
     for asset in [*ASSETS, "total"]:
         ys = table["rows"][asset]["values"]
         pts = [(x, y) for x, y in zip(table["xs"], ys) if y]
@@ -242,7 +242,7 @@ def plot(axis: str, results: dict[str, dict], points: list[Point], out: Path) ->
     ax.set_ylabel("CPU seconds")
     ax.set_xticks(table["xs"], [str(x) for x in table["xs"]])
     ax.set_title(f"CPU time per asset against {axis} (log-log)")
-    ax.legend(fontsize=7, loc="upper left")
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))
     ax.grid(True, which="both", alpha=0.3)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
