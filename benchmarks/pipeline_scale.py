@@ -276,6 +276,8 @@ def report(results: dict[str, dict], axes: dict[str, list[Point]], docs: Path | 
 RELEASE = Point(frames=3600, exo=15, people=4, size="full")
 # issue 15's goal: 30 s at 20 fps, 15 exo, 4 people, bench size, under 10 minutes on 2 cores
 GOAL = Point(frames=600, exo=15, people=4, size="bench")
+# assets that read no per-camera data (3D tracks only): their cost does not grow with cameras
+NO_CAMERA_INPUT = ("clip_manifest", "cylinders", "poses_3d_refined", "meshes")
 
 
 def extrapolate(results: dict[str, dict], axes: dict[str, list[Point]], target: Point = RELEASE) -> str:
@@ -288,7 +290,7 @@ def extrapolate(results: dict[str, dict], axes: dict[str, list[Point]], target: 
     full = next((p for p in AXES["full"] if p.size == "full" and p.name in results), None)
     small = dataclasses.replace(full, size="sample") if full is not None else None
     bench = dataclasses.replace(BASE, size="bench")
-    rows, total, notes = [], 0.0, set()
+    rows, total, total_linear, notes = [], 0.0, 0.0, set()
     for asset in ASSETS:
         t = results[BASE.name]["assets"].get(asset, {}).get("cpu_s")
         if not t:
@@ -307,6 +309,10 @@ def extrapolate(results: dict[str, dict], axes: dict[str, list[Point]], target: 
                 notes.add("(§) measured exponent below 0 (clip-to-clip variation): 0 used")
                 factors.append((1.0, f"{b:.2f}§"))
                 continue
+            if math.isnan(b) and axis == "exo" and asset in NO_CAMERA_INPUT:
+                notes.add("(0) no per-camera input by construction: 0 assumed")
+                factors.append((1.0, "0 (0)"))
+                continue
             if math.isnan(b):
                 b, mark = 1.0, "*"
                 notes.add("(*) exponent not measured on this axis: 1 assumed")
@@ -317,15 +323,21 @@ def extrapolate(results: dict[str, dict], axes: dict[str, list[Point]], target: 
         size_factor, size_note = _size_factor(results, asset, target.size, full, small, bench, t)
         if "†" in size_note:
             notes.add("† full-size factor not measured: bench/sample ratio scaled by the exo pixel count")
-        est = t
+        est = t * size_factor
         for f, _ in factors:
             est *= f
-        est *= size_factor
+        # the same with growth linear in frames and cameras (b = 1): the bound for per-frame and
+        # per-camera work once the fixed costs that dominate these small clips are paid
+        linear = t * size_factor * (target.frames / BASE.frames) * factors[1][0] * factors[2][0]
+        if factors[1][1].endswith("‡") is False and "*" not in factors[1][1] and asset not in NO_CAMERA_INPUT:
+            linear = linear / factors[1][0] * (target.exo / BASE.exo)
         total += est
-        rows.append(f"| {asset} | {t:.1f} | " + " | ".join(b for _, b in factors) + f" | {size_note} | {est / 60:.1f} |")
-    head = ("| asset | CPU s at base | b frames | b exo | b people | size factor | extrapolated CPU min |\n"
-            "|---|---|---|---|---|---|---|\n")
-    text = head + "\n".join(rows) + f"\n| **total** | | | | | | **{total / 60:.0f}** |\n"
+        total_linear += linear
+        rows.append(f"| {asset} | {t:.1f} | " + " | ".join(b for _, b in factors)
+                    + f" | {size_note} | {est / 60:.1f} | {linear / 60:.1f} |")
+    head = ("| asset | CPU s at base | b frames | b exo | b people | size factor | CPU min, measured b "
+            "| CPU min, linear in frames and exo |\n|---|---|---|---|---|---|---|---|\n")
+    text = head + "\n".join(rows) + f"\n| **total** | | | | | | **{total / 60:.0f}** | **{total_linear / 60:.0f}** |\n"
     return text + ("\n" + "; ".join(sorted(notes)) + "\n" if notes else "")
 
 
