@@ -17,7 +17,7 @@ def synth(
     frames: Annotated[int | None, typer.Option(help="Frames T.")] = None,
     people: Annotated[int | None, typer.Option(help="People P, each wearing Aria glasses.")] = None,
     exo: Annotated[int | None, typer.Option(help="Exo cameras.")] = None,
-    size: Annotated[str | None, typer.Option(help="Image size preset (tiny, sample, bench).")] = None,
+    size: Annotated[str | None, typer.Option(help="Image size preset (tiny, sample, bench, full).")] = None,
     split: Annotated[str | None, typer.Option(help="train or test.")] = None,
     layout: Annotated[str | None, typer.Option(help="ours (default: sensor-oriented Aria images, MPS) or release "
                                                "(the EgoHumans release's layout: upright Aria images, COLMAP model, "
