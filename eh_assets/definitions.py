@@ -10,6 +10,7 @@ import dagster as dg
 import eh_assets.defs.assets
 from eh_assets.defs.assets._clip_asset import PRODUCT_IO_MANAGER_KEY
 from eh_assets.defs.automation import automation_sensor, with_upstream_automation
+from eh_assets.defs.executors import eh_executor
 from eh_assets.defs.io_manager import ProductIOManager
 from eh_assets.defs.resources import body_model_resource, data_root_resource, storage_resource
 from eh_assets.defs.schedules import reannotate_schedule
@@ -24,12 +25,15 @@ def build_resources(
     data_root: str | os.PathLike[str] | None = None, storage_root: str | os.PathLike[str] | None = None
 ) -> dict[str, object]:
     """The resources every asset may ask for; ``None`` means the env var, else the default."""
+    # One StorageResource object for both keys: Dagster then binds the IO manager's to the top-level
+    # `storage` resource, so run config (`resources: storage: config: root:`) sets both at once.
+    storage = storage_resource(storage_root)
     return {
         "data_root": data_root_resource(data_root),
-        PRODUCT_IO_MANAGER_KEY: ProductIOManager(storage=storage_resource(storage_root)),
+        PRODUCT_IO_MANAGER_KEY: ProductIOManager(storage=storage),
         "body_model": body_model_resource(),
         # the exports group writes its files under <storage>/exports/ (eh_assets/defs/assets/_export_asset.py)
-        "storage": storage_resource(storage_root),
+        "storage": storage,
     }
 
 
@@ -40,4 +44,6 @@ defs = dg.Definitions(
     sensors=[clip_folder_sensor, automation_sensor],
     schedules=[reannotate_schedule],
     resources=build_resources(),
+    # in_process | multiprocess (default) | dask, per run: launchpad `execution: config:` (docs/scaling.md)
+    executor=eh_executor,
 )

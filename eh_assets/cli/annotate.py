@@ -38,6 +38,13 @@ def annotate(
         Path | None,
         typer.Option(help="Another run's storage root: products upstream of boxes_2d are copied from it, not recomputed."),
     ] = None,
+    executor: Annotated[
+        str, typer.Option(help="Where steps run: in_process (default), multiprocess (one machine) or dask "
+                               "(a Dask cluster: --scheduler, else a local one). docs/scaling.md.")
+    ] = "in_process",
+    scheduler: Annotated[
+        str | None, typer.Option(help="--executor dask: the scheduler's address, tcp://HOST:PORT.")
+    ] = None,
 ) -> None:
     """Annotate every clip under DATA_ROOT: register partitions, materialize all assets, print a summary.
 
@@ -62,6 +69,13 @@ def annotate(
     from eh_core.estimator_choice import CHOICES
 
     root = resolve_cli_path(data_root) if data_root is not None else data_root_resource().resolved()
+    from eh_assets.defs.executors import execution_config
+
+    try:
+        execution_config(executor, scheduler)
+    except ValueError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
     if estimators is not None and estimators not in CHOICES:
         typer.echo(f"error: --estimators must be one of {', '.join(CHOICES)}, got {estimators!r}", err=True)
         raise typer.Exit(2)
@@ -93,6 +107,8 @@ def annotate(
             only=asset or (),
             estimators=estimators,
             reuse_root=resolve_cli_path(reuse) if reuse is not None else None,
+            executor=executor,
+            scheduler=scheduler,
         )
     typer.echo(format_summary(outcomes))
     if not all(o.ok for o in outcomes):

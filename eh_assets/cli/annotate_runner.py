@@ -16,6 +16,7 @@ from eh_assets.defs.assets._clip_asset import ANNOTATION_GROUP
 from eh_assets.defs.assets._export_asset import EXPORTS_GROUP
 from eh_assets.defs.checks import RESULT_KEY
 from eh_assets.definitions import ASSET_CHECKS, ASSETS, build_resources
+from eh_assets.cli.executor_runs import execute_out_of_process
 from eh_assets.defs.partitions import CLIPS
 from eh_assets.defs.resources import data_root_resource
 from eh_assets.run_health import host_tags
@@ -173,6 +174,8 @@ def annotate_clips(
     resources: dict[str, object] | None = None,
     estimators: str | None = None,
     reuse_root: Path | None = None,
+    executor: str = "in_process",
+    scheduler: str | None = None,
 ) -> list[Outcome]:
     """Register ``clips`` (partition keys), materialize the annotation assets for each one, then
     the ``egoformer`` group stage by stage (:func:`egoformer_stages`): an unpartitioned stage
@@ -187,7 +190,13 @@ def annotate_clips(
     ``simulated``, ``blazepose``, ``onnx``; None: each asset's default). ``reuse_root``: another
     run's storage; the products of assets upstream of boxes_2d (which no estimator choice
     changes) are copied from there, where present, instead of being recomputed.
+
+    ``executor``: ``in_process`` (``dg.materialize`` here), else ``multiprocess`` or ``dask`` (with
+    ``scheduler``, a Dask scheduler address) through the code location's own job
+    (eh_assets/cli/executor_runs.py); those take the code location's definitions only.
     """
+    if executor != "in_process" and (assets is not None or checks is not None or resources is not None):
+        raise ValueError(f"executor {executor!r} runs the code location's own definitions, not given ones")
     known = set(instance.get_dynamic_partitions(CLIPS))
     new = [c for c in clips if c not in known]
     if new:
@@ -205,6 +214,12 @@ def annotate_clips(
         run_assets = per_clip
         if reuse_root is not None:
             run_assets = _reuse_upstream(per_clip, reuse_root, resources, clip)
+        if executor != "in_process":
+            with execute_out_of_process(instance, [k for a in run_assets for k in a.keys], clip, clip_config,
+                                        {"eh/command": "annotate", **host_tags()}, executor, scheduler,
+                                        data_root, storage_root) as result:
+                outcomes += _outcomes(result, run_assets, clip)
+            continue
         result = dg.materialize(
             per_clip,
             selection=None if run_assets is per_clip else [k for a in run_assets for k in a.keys],
@@ -222,6 +237,13 @@ def annotate_clips(
             blocked = _failed_upstream(stage, graph, outcomes, clip)
             if blocked:
                 outcomes += _skipped(stage, clip, f"not run: upstream {', '.join(blocked)} failed")
+                continue
+            if executor != "in_process":
+                with execute_out_of_process(instance, [k for a in stage for k in a.keys],
+                                            clip if partitioned else None, run_config,
+                                            {"eh/command": "annotate", **host_tags()}, executor, scheduler,
+                                            data_root, storage_root) as result:
+                    outcomes += _outcomes(result, stage, clip)
                 continue
             result = dg.materialize(
                 [*graph, *every_checks],

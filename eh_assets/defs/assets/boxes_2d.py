@@ -8,6 +8,7 @@ from pathlib import Path
 import dagster as dg
 from pydantic import Field
 
+from eh_assets.defs.executors import HEAVY_RETRY
 from eh_assets.defs.assets._clip_asset import clip_asset
 from eh_assets.defs.checks import Bar, bar_check, not_measured
 from eh_assets.defs.metadata import add_thumbnail
@@ -64,7 +65,7 @@ def _detector(config: Boxes2DConfig, manifest: ClipManifest) -> PersonDetector:
 
 
 @clip_asset(
-    code_version="2", kinds={"scipy"},
+    code_version="2", kinds={"scipy"}, retry_policy=HEAVY_RETRY,
     check_specs=[
         dg.AssetCheckSpec(CHECK_COVERAGE, asset="boxes_2d", description="Fraction of proposals matched to a detection."),
         dg.AssetCheckSpec(CHECK_GT_IOU, asset="boxes_2d", description="Mean IoU against gt/ boxes (synthetic clips)."),

@@ -10,6 +10,7 @@ from pathlib import Path
 import dagster as dg
 from pydantic import Field
 
+from eh_assets.defs.executors import HEAVY_RETRY
 from eh_assets.defs.assets._clip_asset import PRODUCT_IO_MANAGER_KEY, clip_asset
 from eh_assets.defs.checks import Bar, bar_check, not_measured
 from eh_assets.defs.io_manager import SCRATCH_FOLDER, ProductIOManager
@@ -134,7 +135,7 @@ _SPECS = [
 ]
 
 
-@clip_asset(code_version="2", kinds={"pycolmap"}, check_specs=_SPECS)
+@clip_asset(code_version="2", kinds={"pycolmap"}, check_specs=_SPECS, retry_policy=HEAVY_RETRY)
 def camera_poses(context: dg.AssetExecutionContext, config: CameraPosesConfig, clip_manifest: ClipManifest):
     """Exo cameras by pycolmap SfM (exo frames + a subsample of ego RGB, known intrinsics held
     fixed), each Aria device's VIO aligned into it by RANSAC Umeyama, the world in the first

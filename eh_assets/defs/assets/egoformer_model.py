@@ -11,6 +11,7 @@ import dagster as dg
 import torch
 from pydantic import Field
 
+from eh_assets.defs.executors import GPU_RESOURCES, HEAVY_RETRY
 from eh_assets.defs.assets._clip_asset import OWNERS, PRODUCT_IO_MANAGER_KEY
 from eh_assets.defs.checks import Bar, bar_check
 from eh_assets.defs.io_manager import asset_folder
@@ -61,6 +62,7 @@ def _device(config: EgoFormerModelConfig) -> str:
 @dg.asset(
     group_name=EGOFORMER_GROUP, owners=OWNERS, io_manager_key=PRODUCT_IO_MANAGER_KEY, code_version="1",
     kinds={"python", "parquet", "pytorch"}, pool="gpu",
+    op_tags=GPU_RESOURCES, retry_policy=HEAVY_RETRY,  # Dask: a worker with --resources GPU=1
     ins={name: dg.AssetIn(name, partition_mapping=_ALL) for name in _UPSTREAM},
     # Retraining is deliberate (UI, `eh annotate`): the model is trained once when it is missing and
     # every clip's products exist, not again on each upstream change (eh_assets/defs/automation.py).

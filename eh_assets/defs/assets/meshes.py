@@ -10,6 +10,7 @@ import dagster as dg
 import numpy as np
 from pydantic import Field
 
+from eh_assets.defs.executors import HEAVY_RETRY
 from eh_assets.defs.assets._clip_asset import clip_asset
 from eh_assets.defs.checks import Bar, bar_check
 from eh_assets.defs.metadata import add_thumbnail, markdown_table
@@ -41,7 +42,7 @@ class MeshesConfig(dg.Config):
 
 
 @clip_asset(
-    code_version="1", kinds={"torch"},
+    code_version="1", kinds={"torch"}, retry_policy=HEAVY_RETRY,
     check_specs=[
         dg.AssetCheckSpec(CHECK_FIT_ERROR, asset="meshes", description="Mean distance of each fitted body's joints to its observed 3D joints."),
         dg.AssetCheckSpec(CHECK_SKIPPED, asset="meshes", description="Person tracks with too few valid frames to fit (listed with the reason)."),

@@ -8,6 +8,7 @@ import dagster as dg
 import numpy as np
 from pydantic import Field
 
+from eh_assets.defs.executors import HEAVY_RETRY
 from eh_assets.defs.assets._clip_asset import clip_asset
 from eh_assets.defs.checks import Bar, bar_check
 from eh_assets.defs.metadata import add_thumbnail
@@ -52,7 +53,7 @@ def _estimator(config: Poses2DConfig, manifest: ClipManifest) -> PoseEstimator2D
 
 
 @clip_asset(
-    code_version="2", kinds={"onnx"},
+    code_version="2", kinds={"onnx"}, retry_policy=HEAVY_RETRY,
     check_specs=[dg.AssetCheckSpec(CHECK_KEPT, asset="poses_2d",
                                    description="Fraction of person-views kept by the cleaning rules.")],
 )
