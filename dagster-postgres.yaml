@@ -19,6 +19,14 @@ storage:
       # psycopg 3, which dagster-postgres does not install.
       scheme: postgresql+psycopg2
 
+# Compute logs: a folder every run worker, step process and Dask worker can write and the web
+# server can read (a shared path), apart from the products; set EH_COMPUTE_LOG_DIR.
+compute_logs:
+  module: eh_assets.compute_logs
+  class: ProjectComputeLogManager
+  config:
+    base_dir: {env: EH_COMPUTE_LOG_DIR}
+
 # The same queue and pools as dagster.yaml (see the comments there).
 concurrency:
   runs:

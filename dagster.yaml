@@ -20,6 +20,13 @@ concurrency:
   pools:
     default_limit: 1
 
+# Compute logs (each step's stdout/stderr) in <instance>/compute_logs, not in Dagster's default
+# <instance>/storage, which is also the default storage root of the products (.dagster/storage):
+# eh_assets/compute_logs.py. A cluster sets base_dir to a folder every process reads (docs/scaling.md).
+compute_logs:
+  module: eh_assets.compute_logs
+  class: ProjectComputeLogManager
+
 telemetry:
   enabled: false
 

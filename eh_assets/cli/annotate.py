@@ -22,7 +22,8 @@ def annotate(
         list[str] | None, typer.Option("--clip", "-c", help="Only this clip (name or key); repeatable.")
     ] = None,
     storage_root: Annotated[
-        Path | None, typer.Option(help="Where products go. Default: $EH_STORAGE_ROOT, else .dagster/storage.")
+        str | None, typer.Option(help="Where products go: a path, or a URL such as s3://bucket/prefix. "
+                                      "Default: $EH_STORAGE_ROOT, else .dagster/storage.")
     ] = None,
     asset: Annotated[
         list[str] | None,
@@ -68,7 +69,11 @@ def annotate(
     from eh_core.scratch import remove_stale
     from eh_core.estimator_choice import CHOICES
 
+    from eh_core.storage import is_url
+
     root = resolve_cli_path(data_root) if data_root is not None else data_root_resource().resolved()
+    storage_arg = None if storage_root is None else (
+        storage_root if is_url(storage_root) else str(resolve_cli_path(storage_root)))
     from eh_assets.defs.executors import execution_config
 
     try:
@@ -95,14 +100,15 @@ def annotate(
         ensure_pools(instance)
         for run_id in fail_dead_runs(instance):  # killed earlier: would stay STARTED forever
             typer.echo(f"note: run {run_id} was left STARTED by a process that is gone; marked failed")
-        storage = resolve_cli_path(storage_root) if storage_root is not None else storage_resource().resolved()
-        for folder in remove_stale(storage / SCRATCH_FOLDER, SFM_SCRATCH_PREFIX):
-            typer.echo(f"note: removed {folder}, the scratch folder of a run that was killed")
+        store = storage_resource(storage_arg)
+        if not store.is_url():  # SfM's scratch lives beside local products only
+            for folder in remove_stale(store.resolved() / SCRATCH_FOLDER, SFM_SCRATCH_PREFIX):
+                typer.echo(f"note: removed {folder}, the scratch folder of a run that was killed")
         outcomes = annotate_clips(
             instance,
             root,
             list(clips),
-            storage_root=resolve_cli_path(storage_root) if storage_root is not None else None,
+            storage_root=storage_arg,
             log_level="INFO" if verbose else "CRITICAL",
             only=asset or (),
             estimators=estimators,

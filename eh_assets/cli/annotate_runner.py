@@ -166,7 +166,7 @@ def annotate_clips(
     instance: dg.DagsterInstance,
     data_root: Path,
     clips: Sequence[str],
-    storage_root: Path | None = None,
+    storage_root: str | Path | None = None,
     log_level: str = "CRITICAL",
     only: Sequence[str] = (),
     assets: Sequence[object] | None = None,

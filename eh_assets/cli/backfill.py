@@ -36,11 +36,27 @@ def backfill(
     timeout: Annotated[float, typer.Option(help="Seconds to wait for the backfill to finish.")] = 3600.0,
     poll: Annotated[float, typer.Option(help="Seconds between status polls.")] = 2.0,
     no_wait: Annotated[bool, typer.Option("--no-wait", help="Launch and print the id only.")] = False,
+    executor: Annotated[
+        str | None, typer.Option(help="Where each run's steps run: in_process, multiprocess or dask "
+                                      "(default: the code location's, multiprocess). docs/scaling.md.")
+    ] = None,
+    scheduler: Annotated[
+        str | None, typer.Option(help="--executor dask: the scheduler's address, tcp://HOST:PORT "
+                                      "(else each run starts a local Dask cluster).")
+    ] = None,
 ) -> None:
     """Launch a partition backfill of ASSETS over CLIPS (or --all) on a running instance and wait for it."""
     from eh_assets.cli.graphql_client import DagsterGraphQL, DagsterGraphQLError
     from eh_assets.defs.partitions import CLIPS
 
+    from eh_assets.defs.executors import execution_config
+
+    run_config = None
+    if executor is not None or scheduler is not None:
+        try:
+            run_config = execution_config(executor or "dask", scheduler)
+        except ValueError as exc:
+            _fail(str(exc), 2)
     keys = [a.strip() for a in assets.split(",") if a.strip()]
     if not keys:
         _fail("--assets names no asset", 2)
@@ -60,7 +76,8 @@ def backfill(
         if missing:
             typer.echo(f"registered {len(missing)} new partition(s): {', '.join(missing)}")
         backfill_id = client.launch_partition_backfill(
-            keys, partitions, tags={"eh/command": "backfill"}, title=f"eh backfill {','.join(keys)}"
+            keys, partitions, tags={"eh/command": "backfill"}, title=f"eh backfill {','.join(keys)}",
+            run_config=run_config,
         )
     except DagsterGraphQLError as exc:
         _fail(str(exc), 2)

@@ -17,6 +17,7 @@ import dagster as dg
 from dagster._core.definitions.reconstruct import ReconstructableJob, ReconstructableRepository
 
 from eh_assets.defs.executors import execution_config
+from eh_assets.defs.resources import storage_resource
 from eh_assets.paths import project_root
 
 CODE_LOCATION_MODULE = "eh_assets.definitions"
@@ -48,6 +49,8 @@ def execute_out_of_process(
 ):
     """Run ``keys`` (one ``partition_key`` or unpartitioned) with ``executor``; yields the
     ``JobExecutionResult`` (read it inside the ``with``)."""
+    if storage_root is None:  # this command's default, made explicit for workers elsewhere
+        storage_root = str(storage_resource().location())
     config = {**run_config, **execution_config(executor, scheduler), **roots_run_config(data_root, storage_root)}
     run_tags = {**tags, **({"dagster/partition": partition_key} if partition_key is not None else {})}
     with dg.execute_job(code_location_job(), instance, run_config=config, tags=run_tags,

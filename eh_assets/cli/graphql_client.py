@@ -163,8 +163,10 @@ class DagsterGraphQL:
         partitions: Sequence[str],
         tags: Mapping[str, str] | None = None,
         title: str | None = None,
+        run_config: Mapping[str, Any] | None = None,
     ) -> str:
-        """Launch an asset backfill of ``assets`` x ``partitions``; its id."""
+        """Launch an asset backfill of ``assets`` x ``partitions``; its id. ``run_config``: every
+        run's config (e.g. the ``execution`` entry that picks the executor)."""
         params: dict[str, Any] = {
             "assetSelection": [_key_input(a) for a in assets],
             "partitionNames": list(partitions),
@@ -172,6 +174,8 @@ class DagsterGraphQL:
         }
         if title:
             params["title"] = title
+        if run_config:
+            params["runConfigData"] = dict(run_config)
         data = self.query(
             """mutation ($params: LaunchBackfillParams!) { launchPartitionBackfill(backfillParams: $params) {
                  __typename ... on LaunchBackfillSuccess { backfillId }

@@ -1,9 +1,10 @@
 """One IO manager for every product: ``eh_core.products.Product`` records as Parquet files.
 
 Layout: ``<storage root>/<asset key path>/<partition key>.parquet`` (an unpartitioned asset:
-``<storage root>/<asset key path>.parquet``). Each file is written to a temporary file in the
-same folder and moved into place with ``os.replace``, so a reader sees the old file or the new
-one, never half of one; when serialization fails the temporary file is removed and nothing new
+``<storage root>/<asset key path>.parquet``). The root is a path or a URL (``s3://bucket/prefix``,
+eh_core.storage). Each file is written to a temporary file in the same folder and moved into
+place with ``os.replace`` (on an object store: sent as one object once it is complete), so a
+reader sees the old file or the new one, never half of one; when serialization fails nothing new
 is left behind (an earlier good file of the same partition stays, as the last materialization
 still points at it).
 
@@ -30,11 +31,8 @@ from __future__ import annotations
 import collections.abc
 import hashlib
 import importlib
-import os
 import re
-import tempfile
 import typing
-from pathlib import Path
 from typing import Any
 
 import dagster as dg
@@ -44,6 +42,7 @@ import pyarrow.parquet as pq
 from eh_assets.defs.metadata import environment_metadata
 from eh_assets.defs.resources import StorageResource
 from eh_core.products import Product, ProductSchemaError
+from eh_core.storage import StoragePath, atomic_writer, file_size
 
 META_PRODUCT_CLASS = b"eh.product_class"
 META_ASSET_KEY = b"eh.asset_key"
@@ -61,7 +60,7 @@ class DamagedProductError(ProductSchemaError):
     """A product file whose bytes or values are damaged: names the file and how to rebuild it."""
 
 
-def rebuild_command(path: Path, meta: dict[bytes, bytes] | None = None) -> str:
+def rebuild_command(path: StoragePath, meta: dict[bytes, bytes] | None = None) -> str:
     """The ``eh annotate`` command that rewrites the product at ``path``: asset and clip from the
     file's own metadata when it can be read, else from its place (``<asset>/<clip>.parquet``)."""
     meta = meta or {}
@@ -72,7 +71,7 @@ def rebuild_command(path: Path, meta: dict[bytes, bytes] | None = None) -> str:
     return f"eh annotate --clip {partition} --asset {asset}" if partition else f"eh annotate --asset {asset}"
 
 
-def _damaged(path: Path, problem: str, meta: dict[bytes, bytes] | None = None) -> DamagedProductError:
+def _damaged(path: StoragePath, problem: str, meta: dict[bytes, bytes] | None = None) -> DamagedProductError:
     return DamagedProductError(
         f"{path}: {problem}; the product is damaged: delete it and rebuild it with `{rebuild_command(path, meta)}`"
     )
@@ -86,19 +85,19 @@ def metadata_digest(metadata: dict[bytes, bytes]) -> bytes:
     return h.hexdigest().encode()
 
 
-def product_path(root: Path, asset_key: dg.AssetKey, partition: str | None) -> Path:
+def product_path(root: StoragePath, asset_key: dg.AssetKey, partition: str | None) -> StoragePath:
     """Where the product of ``asset_key`` (one ``partition``, or unpartitioned) is stored."""
     folder = asset_folder(root, asset_key)
     return folder / f"{partition}{SUFFIX}" if partition is not None else folder.with_suffix(SUFFIX)
 
 
-def asset_folder(root: Path, asset_key: dg.AssetKey) -> Path:
+def asset_folder(root: StoragePath, asset_key: dg.AssetKey) -> StoragePath:
     """The folder of ``asset_key``'s files under the storage root (partitioned products live in
     it; an unpartitioned asset may keep companion files there, e.g. model checkpoints)."""
     return root.joinpath(*asset_key.path)
 
 
-def write_product(product: Product, path: Path, extra_metadata: dict[bytes, bytes] | None = None) -> None:
+def write_product(product: Product, path: StoragePath, extra_metadata: dict[bytes, bytes] | None = None) -> None:
     """Write ``product`` to ``path`` atomically (temp file in the same folder + ``os.replace``)."""
     if not isinstance(product, Product):
         raise TypeError(
@@ -106,32 +105,23 @@ def write_product(product: Product, path: Path, extra_metadata: dict[bytes, byte
             f"got {type(product).__module__}.{type(product).__qualname__}"
         )
     cls = type(product)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    tmp = Path(tmp_name)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            table = product.to_table()
-            metadata = dict(table.schema.metadata or {})
-            metadata[META_PRODUCT_CLASS] = f"{cls.__module__}:{cls.__qualname__}".encode()
-            metadata.update(extra_metadata or {})
-            metadata[META_NUM_ROWS] = str(table.num_rows).encode()
-            metadata[META_DIGEST] = metadata_digest(metadata)
-            pq.write_table(table.replace_schema_metadata(metadata), handle, write_page_checksum=True)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    with atomic_writer(path) as handle:  # eh_core.storage: temp + rename, or one PUT on an object store
+        table = product.to_table()
+        metadata = dict(table.schema.metadata or {})
+        metadata[META_PRODUCT_CLASS] = f"{cls.__module__}:{cls.__qualname__}".encode()
+        metadata.update(extra_metadata or {})
+        metadata[META_NUM_ROWS] = str(table.num_rows).encode()
+        metadata[META_DIGEST] = metadata_digest(metadata)
+        pq.write_table(table.replace_schema_metadata(metadata), handle, write_page_checksum=True)
 
 
-def read_product(path: Path, expected: type | None = None) -> Product:
+def read_product(path: StoragePath, expected: type | None = None) -> Product:
     """Read a product file; the class comes from the file (``eh.product_class``), else ``expected``."""
     if not path.is_file():
         raise FileNotFoundError(f"{path}: product file not found (was its asset materialized?)")
     try:
-        table = pq.read_table(path, page_checksum_verification=True)
+        with path.open("rb") as handle:  # a local file or an object (eh_core.storage)
+            table = pq.read_table(handle, page_checksum_verification=True)
     except (OSError, pa.ArrowException) as exc:
         raise _damaged(path, f"not a readable Parquet file ({exc})") from None
     meta = table.schema.metadata or {}
@@ -162,7 +152,7 @@ def read_product(path: Path, expected: type | None = None) -> Product:
     return product
 
 
-def _file_class(path: Path, dotted: str, expected: Any) -> type[Product]:
+def _file_class(path: StoragePath, dotted: str, expected: Any) -> type[Product]:
     """The class named in the file; the declared one if the file names none or it moved away."""
     cls: Any = None
     if dotted:
@@ -191,8 +181,8 @@ class ProductIOManager(dg.ConfigurableIOManager):
 
     storage: StorageResource
 
-    def _path(self, context: dg.OutputContext | dg.InputContext, partition: str | None) -> Path:
-        return product_path(self.storage.resolved(), context.asset_key, partition)
+    def _path(self, context: dg.OutputContext | dg.InputContext, partition: str | None) -> StoragePath:
+        return product_path(self.storage.location(), context.asset_key, partition)
 
     def handle_output(self, context: dg.OutputContext, obj: Product) -> None:
         partition = None
@@ -210,7 +200,7 @@ class ProductIOManager(dg.ConfigurableIOManager):
             {
                 "path": dg.MetadataValue.path(str(path)),
                 "rows": obj.num_rows,
-                "bytes": path.stat().st_size,
+                "bytes": file_size(path),
                 "schema_version": type(obj).SCHEMA_VERSION,
                 # every product: the versions, thread settings and BLAS it was computed with
                 **environment_metadata(),

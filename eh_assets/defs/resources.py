@@ -16,6 +16,7 @@ import dagster as dg
 
 from eh_assets.paths import resolve_path
 from eh_core.capture import CaptureFormatError, discover_captures
+from eh_core.storage import StoragePath, is_url, storage_location
 
 DATA_ROOT_ENV = "EH_DATA_ROOT"
 STORAGE_ROOT_ENV = "EH_STORAGE_ROOT"
@@ -51,13 +52,27 @@ class DataRootResource(dg.ConfigurableResource):
 
 
 class StorageResource(dg.ConfigurableResource):
-    """The folder the product IO manager writes under: ``<root>/<asset key>/<clip>.parquet``."""
+    """Where the product IO manager writes: ``<root>/<asset key>/<clip>.parquet``. ``root`` is a
+    path (local or shared) or a URL such as ``s3://bucket/prefix`` (eh_core.storage)."""
 
     root: str = DEFAULT_STORAGE_ROOT
 
+    def is_url(self) -> bool:
+        return is_url(_value(self.root))
+
+    def location(self) -> StoragePath:
+        """The storage root for products: an absolute ``Path``, or a ``UPath`` for a URL."""
+        value = _value(self.root)
+        return storage_location(value) if is_url(value) else resolve_path(value)
+
     def resolved(self) -> Path:
-        """The storage root as an absolute path (relative paths: from the project root)."""
-        return resolve_path(_value(self.root))
+        """The storage root as an absolute path (relative paths: from the project root), for the
+        stages that write folders of files (exports, checkpoints). ValueError for a URL root."""
+        value = _value(self.root)
+        if is_url(value):
+            raise ValueError(f"storage root {value}: this stage writes files on a filesystem; an object-store "
+                             "root holds the Parquet products only (docs/scaling.md, Storage)")
+        return resolve_path(value)
 
 
 def _value(field: str) -> str:

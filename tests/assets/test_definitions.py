@@ -87,3 +87,53 @@ def test_an_instance_with_its_own_config_is_left_alone(tmp_path, monkeypatch):
     with pytest.warns(UserWarning, match="keeping the instance's own config"):
         prepare_dagster_home()
     assert not own.is_symlink() and own.read_text() == "telemetry:\n  enabled: false\n"
+
+
+def test_compute_logs_live_apart_from_the_products(tmp_path, monkeypatch):
+    from eh_assets.defs.resources import DEFAULT_STORAGE_ROOT
+
+    monkeypatch.delenv("EH_STORAGE_ROOT", raising=False)
+    home = prepare_dagster_home(tmp_path / "home")
+    with dg.DagsterInstance.get() as instance:
+        manager = instance.compute_log_manager
+        assert type(manager).__name__ == "ProjectComputeLogManager"
+        assert Path(manager._base_dir) == home / "compute_logs"
+    # the products' default root is <project>/.dagster/storage: no longer Dagster's compute-log folder
+    assert Path(manager._base_dir).name != Path(DEFAULT_STORAGE_ROOT).name
+
+
+@pytest.mark.parametrize("executor, config", [
+    ("in_process", {"in_process": {}}),
+    ("multiprocess", {"multiprocess": {}}),
+    ("dask", {"dask": {"cluster": {"existing": {"address": "tcp://127.0.0.1:8786"}}}}),
+])
+def test_every_job_takes_the_executor_setting_in_its_run_config(executor, config):
+    from eh_assets.defs.executors import execution_config
+
+    run_config = execution_config(executor, "tcp://127.0.0.1:8786" if executor == "dask" else None)
+    assert run_config == {"execution": {"config": config}}
+    for job in (defs.resolve_job_def("annotate_clip"), defs.resolve_implicit_global_asset_job_def()):
+        assert job.executor_def.name == "eh_executor"
+        schema = job.run_config_schema.config_type
+        result = dg._config.validate.validate_config(schema, run_config)  # noqa: SLF001 — Dagster's own validator
+        assert result.success, [e.message for e in result.errors]
+
+
+def test_the_executor_setting_refuses_what_it_cannot_do():
+    from eh_assets.defs.executors import execution_config
+
+    with pytest.raises(ValueError, match="unknown executor 'ray'"):
+        execution_config("ray")
+    with pytest.raises(ValueError, match="--scheduler tcp://h:1 is for --executor dask"):
+        execution_config("multiprocess", "tcp://h:1")
+    assert execution_config("dask") == {"execution": {"config": {"dask": {"cluster": {"local": {}}}}}}
+
+
+def test_gpu_pool_asset_asks_dask_for_a_gpu_worker_and_heavy_assets_retry():
+    graph = defs.resolve_asset_graph()
+    model = graph.assets_def_for_key(dg.AssetKey("egoformer_model"))
+    assert model.op.tags["dagster-dask/resource_requirements"] == '{"GPU": 1}'
+    assert model.op.pool == "gpu"
+    for name in ("camera_poses", "boxes_2d", "poses_2d", "meshes", "egoformer_model"):
+        policy = graph.assets_def_for_key(dg.AssetKey(name)).op.retry_policy
+        assert policy is not None and policy.max_retries >= 1, name

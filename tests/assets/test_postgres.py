@@ -123,6 +123,7 @@ def test_parallel_multiprocess_backfill_on_postgres(tmp_path, postgres, monkeypa
     for clip in CLIPS:
         (data / clip).symlink_to(PROJECT_ROOT / "data_samples" / clip, target_is_directory=True)
     env = {**os.environ, **postgres.env(), "DAGSTER_HOME": str(home), "EH_DATA_ROOT": str(data),
+           "EH_COMPUTE_LOG_DIR": str(tmp_path / "compute_logs"),
            "EH_STORAGE_ROOT": str(storage)}
     for name, value in env.items():
         monkeypatch.setenv(name, value)

@@ -174,7 +174,7 @@ def _scratch_root(context: dg.AssetExecutionContext) -> str | None:
     workspace then lives beside the products, and a killed run's is removed at the next run);
     else None (the system temp folder)."""
     io_manager = getattr(context.resources, PRODUCT_IO_MANAGER_KEY, None)
-    if isinstance(io_manager, ProductIOManager):
+    if isinstance(io_manager, ProductIOManager) and not io_manager.storage.is_url():  # an object store: temp
         return str(io_manager.storage.resolved() / SCRATCH_FOLDER)
     return None
 
