@@ -272,15 +272,14 @@ def _reuse_upstream(assets: list[dg.AssetsDefinition], reuse_root: Path, resourc
                     clip: str) -> list[dg.AssetsDefinition]:
     """Copy the products of ``assets`` upstream of boxes_2d from ``reuse_root`` into this run's
     storage (atomically) where present; the assets still to run."""
-    import shutil
-
     from eh_assets.defs.assets._clip_asset import PRODUCT_IO_MANAGER_KEY
     from eh_assets.defs.io_manager import product_path
+    from eh_core.storage import atomic_writer
 
     every = [a for a in assets if isinstance(a, dg.AssetsDefinition)]
     changed = set(dg.AssetSelection.assets(*ESTIMATOR_FIELDS).downstream().resolve(every)) if any(
         dg.AssetKey(n) in {k for a in every for k in a.keys} for n in ESTIMATOR_FIELDS) else set()
-    target = resources[PRODUCT_IO_MANAGER_KEY].storage.resolved()
+    target = resources[PRODUCT_IO_MANAGER_KEY].storage.location()  # a path or a URL (eh_core.storage)
     keep = []
     for a in every:
         source = [product_path(Path(reuse_root), k, clip) for k in a.keys]
@@ -288,11 +287,8 @@ def _reuse_upstream(assets: list[dg.AssetsDefinition], reuse_root: Path, resourc
             keep.append(a)
             continue
         for k, path in zip(a.keys, source):
-            dest = product_path(target, k, clip)
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            part = dest.with_name(f".{dest.name}.reuse")
-            shutil.copyfile(path, part)
-            part.replace(dest)
+            with atomic_writer(product_path(target, k, clip)) as out:
+                out.write(path.read_bytes())
     return keep
 
 

@@ -26,7 +26,8 @@ class, is used as a check (and as the fallback for a file without the key); ``fr
 refuses a class-name or schema-version mismatch.
 """
 
-from __future__ import annotations
+# No `from __future__ import annotations`: Dagster must see the `storage` field's type at runtime to let
+# it be a resource configured at launch (eh_assets.definitions.build_resources).
 
 import collections.abc
 import hashlib
