@@ -79,6 +79,8 @@ def test_annotate_failure_is_reported_without_a_traceback(env):
         (["annotate", "{tmp}/nowhere"], "{tmp}/nowhere: data root not found"),
         (["annotate", "{tmp}/data", "--clip", "no_such_clip"], "no clip (or several) for ['no_such_clip'] here"),
         (["annotate", "{tmp}/data", "--asset", "no_such_asset"], "unknown asset(s) ['no_such_asset']"),
+        (["annotate", "{tmp}/data", "--executor", "ray"], "unknown executor 'ray'"),
+        (["annotate", "{tmp}/data", "--scheduler", "tcp://127.0.0.1:1"], "is for --executor dask, not in_process"),
     ],
 )
 def test_annotate_bad_input_exits_2_with_a_clear_message(env, args, message):
@@ -86,6 +88,23 @@ def test_annotate_bad_input_exits_2_with_a_clear_message(env, args, message):
     assert result.exit_code == 2, result.output
     assert message.format(tmp=env) in result.output and "Traceback" not in result.output
     assert not (env / "home").exists()  # nothing touched before the input was checked
+
+
+def test_annotate_with_the_multiprocess_executor_runs_the_code_locations_job(env):
+    """--executor other than in_process: the code location's own asset job through execute_job,
+    its steps in child processes, data and storage roots from the command (run config)."""
+    storage = env / "other_storage"
+    result = runner.invoke(app, ["annotate", str(env / "data"), "--asset", "clip_manifest", "--executor",
+                                 "multiprocess", "--storage-root", str(storage)])
+    assert result.exit_code == 0, result.output
+    assert "4/4 succeeded over 2 clip(s)" in result.output
+    assert (storage / "clip_manifest" / "tagging-clip_a.parquet").is_file()
+    assert not (env / "storage").exists()  # $EH_STORAGE_ROOT of this process: not used by the steps
+    with dg.DagsterInstance.from_config(str(env / "home")) as instance:
+        (record, *_) = instance.get_run_records()
+        assert record.dagster_run.run_config["execution"] == {"config": {"multiprocess": {}}}
+        events = instance.all_logs(record.dagster_run.run_id)
+        assert any(e.dagster_event and e.dagster_event.event_type_value == "STEP_WORKER_STARTED" for e in events)
 
 
 def test_synth_help_lists_its_options():

@@ -17,6 +17,7 @@ stand-in for S3), with the storage root ``s3://...``.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import shutil
 import signal
@@ -26,6 +27,7 @@ import time
 from pathlib import Path
 
 import dagster as dg
+import numpy as np
 import pytest
 from dagster_server import free_port
 from postgres_server import postgres_module  # noqa: F401 — the fixture
@@ -78,6 +80,9 @@ class Cluster:
                         "--no-dashboard", "--host", "127.0.0.1")
         with distributed.Client(self.address, timeout=120) as client:
             client.wait_for_workers(2, timeout=180)
+            # The scheduler records its task stream from the first request for it on (it installs
+            # its TaskStreamPlugin then; without a dashboard nothing else does).
+            assert client.get_task_stream() == ()
 
     def kill(self, name: str) -> None:
         self.procs[name].send_signal(signal.SIGKILL)
@@ -126,11 +131,18 @@ def _annotate(env, reuse, storage, extra) -> subprocess.CompletedProcess:
 
 
 def _assert_same_products(root_a, root_b) -> None:
+    """Every field of every product equal, arrays exactly (NaN = NaN: a missing observation)."""
     for clip in CLIPS:
         for name in RUN:
-            a = read_product(product_path(root_a, dg.AssetKey(name), clip)).to_table()
-            b = read_product(product_path(root_b, dg.AssetKey(name), clip)).to_table()
-            assert a.num_rows > 0 and a.equals(b), f"{name} [{clip}]: the dask run's product differs"
+            a = read_product(product_path(root_a, dg.AssetKey(name), clip))
+            b = read_product(product_path(root_b, dg.AssetKey(name), clip))
+            assert type(a) is type(b) and a.num_rows > 0, f"{name} [{clip}]"
+            for field in dataclasses.fields(a):
+                x, y = getattr(a, field.name), getattr(b, field.name)
+                if isinstance(x, np.ndarray):
+                    np.testing.assert_array_equal(x, y, err_msg=f"{name} [{clip}].{field.name}")
+                else:
+                    assert x == y, f"{name} [{clip}].{field.name}: {x!r} != {y!r}"
 
 
 def _dask_runs(instance: dg.DagsterInstance, storage: str) -> list[dg.DagsterRun]:
@@ -261,5 +273,57 @@ def test_annotate_on_a_dask_cluster_into_s3(setup, s3_server, monkeypatch):
 
         root = UPath(storage, key="testing", secret="testing", endpoint_url=s3_env["AWS_ENDPOINT_URL"])
         _assert_same_products(setup["reference"], root)
+    finally:
+        cluster.stop()
+
+
+def test_backfill_through_the_server_with_the_dask_executor(setup, monkeypatch):
+    """``eh backfill --all --executor dask``: the web server's daemon launches one run per clip
+    (2 at a time, the instance's queue), each run's steps go to the Dask cluster."""
+    from dagster_server import eh_ui_server
+
+    from eh_assets.cli.graphql_client import DagsterGraphQL
+    from eh_assets.defs.automation import AUTOMATION_SENSOR_NAME
+    from eh_assets.defs.sensors import clip_folder_sensor
+
+    tmp = setup["tmp"] / "backfill"
+    tmp.mkdir()
+    data, storage = tmp / "data", tmp / "storage"
+    data.mkdir()
+    shutil.copytree(setup["reuse"], storage)  # the upstream products, as if an earlier run made them
+    env = {**setup["env"], "EH_DATA_ROOT": str(data), "EH_STORAGE_ROOT": str(storage)}
+    cluster = Cluster(tmp, env)  # workers resolve the storage root from the same environment
+    try:
+        cluster.start()
+        with distributed.Client(cluster.address) as client:
+            workers = set(client.scheduler_info()["workers"])
+            t0 = time.time()
+            with eh_ui_server(env, tmp / "ui.log") as (base, _proc):
+                graphql = DagsterGraphQL(f"{base}/graphql")
+                repository = graphql.asset_repository("clip_manifest")
+                for sensor in (clip_folder_sensor.name, AUTOMATION_SENSOR_NAME):  # only the backfill's runs
+                    assert graphql.stop_sensor(repository, sensor) == "STOPPED"
+                for clip in CLIPS:
+                    (data / clip).symlink_to(PROJECT_ROOT / "data_samples" / clip, target_is_directory=True)
+                proc = subprocess.run(
+                    [sys.executable, "-m", "eh_assets.cli", "backfill", "--assets", ",".join(RUN), "--all",
+                     "--data-root", str(data), "--url", f"{base}/graphql", "--poll", "2", "--timeout",
+                     str(RUN_TIMEOUT_S), "--executor", "dask", "--scheduler", cluster.address],
+                    cwd=PROJECT_ROOT, env=env, capture_output=True, text=True, timeout=RUN_TIMEOUT_S + 60)
+                output = proc.stdout + proc.stderr
+                assert proc.returncode == 0, output + "\n--- server log:\n" + (tmp / "ui.log").read_text()[-3000:]
+                assert all(f"{name}: 2/2 materialized" in output for name in RUN), output
+            stream = client.get_task_stream(start=t0)
+        for name in ("DAGSTER_HOME", "EH_PG_HOST", "EH_PG_PORT", "EH_PG_DB", "EH_PG_USER", "EH_PG_PASSWORD",
+                     "EH_COMPUTE_LOG_DIR"):
+            monkeypatch.setenv(name, env[name])
+        with dg.DagsterInstance.get() as instance:
+            runs = [r for r in instance.get_runs() if r.tags.get("dagster/backfill")]
+            assert {r.tags["dagster/partition"] for r in runs} == set(CLIPS)
+            assert all(r.status == dg.DagsterRunStatus.SUCCESS for r in runs)
+            assert all(r.run_config["execution"]["config"]["dask"]["cluster"]["existing"]["address"]
+                       == cluster.address for r in runs)
+        _assert_steps_ran_on_workers(stream, runs, workers)
+        _assert_same_products(setup["reference"], storage)
     finally:
         cluster.stop()
