@@ -68,14 +68,12 @@ def annotate(
     from eh_core.capture import CaptureFormatError
     from eh_core.scratch import remove_stale
     from eh_core.estimator_choice import CHOICES
-
     from eh_core.storage import is_url
+    from eh_assets.defs.executors import execution_config
 
     root = resolve_cli_path(data_root) if data_root is not None else data_root_resource().resolved()
     storage_arg = None if storage_root is None else (
         storage_root if is_url(storage_root) else str(resolve_cli_path(storage_root)))
-    from eh_assets.defs.executors import execution_config
-
     try:
         execution_config(executor, scheduler)
     except ValueError as exc:

@@ -99,6 +99,7 @@ class EhDaskExecutor(DaskExecutor):
         else:
             raise ValueError(f"unknown Dask cluster type {self.cluster_type!r}; one of existing, {', '.join(_CLUSTERS)}")
         with dask.distributed.Client(cluster) as client:
+            _check_resources(client, execution_plan, get_dask_resource_requirements)
             futures: dict[str, object] = {}
             for level in execution_plan.get_steps_to_execute_by_level():
                 for step in level:
@@ -112,6 +113,23 @@ class EhDaskExecutor(DaskExecutor):
             done = dask.distributed.as_completed(list(futures.values()), with_results=True)
             for _future, events in iterate_with_context(raise_execution_interrupts, done):
                 yield from events
+
+
+def _check_resources(client, execution_plan, requirements_of) -> None:
+    """Fail now, naming the step, when workers are up and none has the Dask resources a step asks
+    for (e.g. ``GPU=1``): Dask would keep such a task waiting forever. With no worker yet (an
+    adaptive cluster still scaling up) nothing is checked."""
+    have = [w.get("resources", {}) for w in client.scheduler_info()["workers"].values()]
+    if not have:
+        return
+    for step in (s for level in execution_plan.get_steps_to_execute_by_level() for s in level):
+        need = requirements_of(step.tags)
+        if need and not any(all(r.get(k, 0) >= v for k, v in need.items()) for r in have):
+            wanted = " ".join(f"{k}={v}" for k, v in need.items())
+            raise dg.DagsterInvariantViolationError(
+                f"step {step.key} asks for Dask worker resources {wanted}; no worker of {client.scheduler.address} "
+                f"has them: start one with `dask worker {client.scheduler.address} --resources {wanted}` "
+                "(docs/scaling.md, GPU pool)")
 
 
 def _requirements(config: dict) -> list:
