@@ -22,7 +22,8 @@ def annotate(
         list[str] | None, typer.Option("--clip", "-c", help="Only this clip (name or key); repeatable.")
     ] = None,
     storage_root: Annotated[
-        Path | None, typer.Option(help="Where products go. Default: $EH_STORAGE_ROOT, else .dagster/storage.")
+        str | None, typer.Option(help="Where products go: a path, or a URL such as s3://bucket/prefix. "
+                                      "Default: $EH_STORAGE_ROOT, else .dagster/storage.")
     ] = None,
     asset: Annotated[
         list[str] | None,
@@ -43,6 +44,13 @@ def annotate(
         typer.Option("--sequence-config", help="An official EgoHumans sequence YAML (INVALID_ARIAS, INVALID_EXOS, "
                      "CALIBRATION.MANUAL_*, ANCHOR_EGO_CAMERA) for the clips; default: the *.yaml in each "
                      "sequence folder."),
+    ] = None,
+    executor: Annotated[
+        str, typer.Option(help="Where steps run: in_process (default), multiprocess (one machine) or dask "
+                               "(a Dask cluster: --scheduler, else a local one). docs/scaling.md.")
+    ] = "in_process",
+    scheduler: Annotated[
+        str | None, typer.Option(help="--executor dask: the scheduler's address, tcp://HOST:PORT.")
     ] = None,
 ) -> None:
     """Annotate every clip under DATA_ROOT: register partitions, materialize all assets, print a summary.
@@ -67,8 +75,17 @@ def annotate(
     from eh_core.capture import CaptureFormatError
     from eh_core.scratch import remove_stale
     from eh_core.estimator_choice import CHOICES
+    from eh_core.storage import is_url
+    from eh_assets.defs.executors import execution_config
 
     root = resolve_cli_path(data_root) if data_root is not None else data_root_resource().resolved()
+    storage_arg = None if storage_root is None else (
+        storage_root if is_url(storage_root) else str(resolve_cli_path(storage_root)))
+    try:
+        execution_config(executor, scheduler)
+    except ValueError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
     if estimators is not None and estimators not in CHOICES:
         typer.echo(f"error: --estimators must be one of {', '.join(CHOICES)}, got {estimators!r}", err=True)
         raise typer.Exit(2)
@@ -96,20 +113,23 @@ def annotate(
         ensure_pools(instance)
         for run_id in fail_dead_runs(instance):  # killed earlier: would stay STARTED forever
             typer.echo(f"note: run {run_id} was left STARTED by a process that is gone; marked failed")
-        storage = resolve_cli_path(storage_root) if storage_root is not None else storage_resource().resolved()
-        for folder in remove_stale(storage / SCRATCH_FOLDER, SFM_SCRATCH_PREFIX):
-            typer.echo(f"note: removed {folder}, the scratch folder of a run that was killed")
+        store = storage_resource(storage_arg)
+        if not store.is_url():  # SfM's scratch lives beside local products only
+            for folder in remove_stale(store.resolved() / SCRATCH_FOLDER, SFM_SCRATCH_PREFIX):
+                typer.echo(f"note: removed {folder}, the scratch folder of a run that was killed")
         with print_progress_lines():  # a line as each asset x clip starts and ends
             outcomes = annotate_clips(
                 instance,
                 root,
                 list(clips),
-                storage_root=resolve_cli_path(storage_root) if storage_root is not None else None,
+                storage_root=storage_arg,
                 log_level="INFO" if verbose else "CRITICAL",
                 only=asset or (),
                 estimators=estimators,
                 reuse_root=resolve_cli_path(reuse) if reuse is not None else None,
                 sequence_config=sequence_config,
+                executor=executor,
+                scheduler=scheduler,
             )
     typer.echo(format_summary(outcomes))
     if not all(o.ok for o in outcomes):

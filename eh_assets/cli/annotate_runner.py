@@ -16,6 +16,7 @@ from eh_assets.defs.assets._clip_asset import ANNOTATION_GROUP
 from eh_assets.defs.assets._export_asset import EXPORTS_GROUP
 from eh_assets.defs.checks import RESULT_KEY
 from eh_assets.definitions import ASSET_CHECKS, ASSETS, build_resources
+from eh_assets.cli.executor_runs import execute_out_of_process
 from eh_assets.defs.partitions import CLIPS
 from eh_assets.defs.resources import data_root_resource
 from eh_assets.run_health import host_tags
@@ -166,7 +167,7 @@ def annotate_clips(
     instance: dg.DagsterInstance,
     data_root: Path,
     clips: Sequence[str],
-    storage_root: Path | None = None,
+    storage_root: str | Path | None = None,
     log_level: str = "CRITICAL",
     only: Sequence[str] = (),
     assets: Sequence[object] | None = None,
@@ -175,6 +176,8 @@ def annotate_clips(
     estimators: str | None = None,
     reuse_root: Path | None = None,
     sequence_config: Path | None = None,
+    executor: str = "in_process",
+    scheduler: str | None = None,
 ) -> list[Outcome]:
     """Register ``clips`` (partition keys), materialize the annotation assets for each one, then
     the ``egoformer`` group stage by stage (:func:`egoformer_stages`): an unpartitioned stage
@@ -191,7 +194,13 @@ def annotate_clips(
     changes) are copied from there, where present, instead of being recomputed.
     ``sequence_config``: an official-style sequence YAML given to ``clip_manifest`` (its Config
     ``sequence_config``) for every clip; None: each clip's own, if it has one.
+
+    ``executor``: ``in_process`` (``dg.materialize`` here), else ``multiprocess`` or ``dask`` (with
+    ``scheduler``, a Dask scheduler address) through the code location's own job
+    (eh_assets/cli/executor_runs.py); those take the code location's definitions only.
     """
+    if executor != "in_process" and (assets is not None or checks is not None or resources is not None):
+        raise ValueError(f"executor {executor!r} runs the code location's own definitions, not given ones")
     known = set(instance.get_dynamic_partitions(CLIPS))
     new = [c for c in clips if c not in known]
     if new:
@@ -213,6 +222,12 @@ def annotate_clips(
         run_assets = per_clip
         if reuse_root is not None:
             run_assets = _reuse_upstream(per_clip, reuse_root, resources, clip)
+        if executor != "in_process":
+            with execute_out_of_process(instance, [k for a in run_assets for k in a.keys], clip, clip_config,
+                                        {"eh/command": "annotate", **host_tags()}, executor, scheduler,
+                                        data_root, storage_root) as result:
+                outcomes += _outcomes(result, run_assets, clip)
+            continue
         result = dg.materialize(
             per_clip,
             selection=None if run_assets is per_clip else [k for a in run_assets for k in a.keys],
@@ -230,6 +245,13 @@ def annotate_clips(
             blocked = _failed_upstream(stage, graph, outcomes, clip)
             if blocked:
                 outcomes += _skipped(stage, clip, f"not run: upstream {', '.join(blocked)} failed")
+                continue
+            if executor != "in_process":
+                with execute_out_of_process(instance, [k for a in stage for k in a.keys],
+                                            clip if partitioned else None, run_config,
+                                            {"eh/command": "annotate", **host_tags()}, executor, scheduler,
+                                            data_root, storage_root) as result:
+                    outcomes += _outcomes(result, stage, clip)
                 continue
             result = dg.materialize(
                 [*graph, *every_checks],
@@ -258,15 +280,14 @@ def _reuse_upstream(assets: list[dg.AssetsDefinition], reuse_root: Path, resourc
                     clip: str) -> list[dg.AssetsDefinition]:
     """Copy the products of ``assets`` upstream of boxes_2d from ``reuse_root`` into this run's
     storage (atomically) where present; the assets still to run."""
-    import shutil
-
     from eh_assets.defs.assets._clip_asset import PRODUCT_IO_MANAGER_KEY
     from eh_assets.defs.io_manager import product_path
+    from eh_core.storage import atomic_writer
 
     every = [a for a in assets if isinstance(a, dg.AssetsDefinition)]
     changed = set(dg.AssetSelection.assets(*ESTIMATOR_FIELDS).downstream().resolve(every)) if any(
         dg.AssetKey(n) in {k for a in every for k in a.keys} for n in ESTIMATOR_FIELDS) else set()
-    target = resources[PRODUCT_IO_MANAGER_KEY].storage.resolved()
+    target = resources[PRODUCT_IO_MANAGER_KEY].storage.location()  # a path or a URL (eh_core.storage)
     keep = []
     for a in every:
         source = [product_path(Path(reuse_root), k, clip) for k in a.keys]
@@ -274,11 +295,8 @@ def _reuse_upstream(assets: list[dg.AssetsDefinition], reuse_root: Path, resourc
             keep.append(a)
             continue
         for k, path in zip(a.keys, source):
-            dest = product_path(target, k, clip)
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            part = dest.with_name(f".{dest.name}.reuse")
-            shutil.copyfile(path, part)
-            part.replace(dest)
+            with atomic_writer(product_path(target, k, clip)) as out:
+                out.write(path.read_bytes())
     return keep
 
 
