@@ -13,7 +13,7 @@ with OpenCV, resized to H x W, ImageNet-normalised, greyscale repeated), the box
   the images and boxes are turned with it, so the model always sees upright views) -> ``BevGrid``
   bin and Gaussian heatmap (NaN root / zero heatmap where the pelvis is unknown or off the grid).
   The sample's ``root_cam`` is this upright-frame root; ``AnnotationRecord.root_cam`` the raw one;
-* body: see :func:`body_vector`; ``body_valid`` False without a valid mesh row (or ``meshes=None``);
+* body: see :func:`body_vector` (shape, 6D global orientation, 6D joint rotations); ``body_valid`` False without a valid mesh row (or ``meshes=None``);
 * 2D pose: the confident keypoints of the kept ``poses_2d`` row of the same (view, frame, person),
   in heatmap pixels of the crop; joints missing, unconfident or outside the crop get weight 0.
 
@@ -39,6 +39,7 @@ from eh_core.capture.manifest import ClipManifest
 from eh_core.poses import Poses2D, Poses3DRefined
 from eh_models.bev import BevGrid
 from eh_models.config import EgoFormerSettings
+from eh_models.rotations import matrix_to_6d, rotvec_to_6d
 from eh_models.dataset import (instance_inputs, pose_heatmaps, read_image, to_window, turn_points, turn_rotation,
                                upright_turns, validate_sample)
 
@@ -52,21 +53,22 @@ def pelvis(joints: np.ndarray) -> np.ndarray:
 
 
 def body_vector_size(meshes) -> int:
-    """Length of :func:`body_vector` for a ``Meshes`` product: S + 3 + 3K."""
-    return int(np.shape(meshes.shape)[1] + 3 + 3 * np.shape(meshes.pose)[1])
+    """Length of :func:`body_vector` for a ``Meshes`` product: S + 6 + 6K."""
+    return int(np.shape(meshes.shape)[1] + 6 + 6 * np.shape(meshes.pose)[1])
 
 
 def body_vector(shape: np.ndarray, global_orient: np.ndarray, pose: np.ndarray, R_cam_world: np.ndarray) -> np.ndarray:
-    """One mesh row as the body target (S + 3 + 3K,): ``[shape (S), global orientation in the RGB
-    camera frame (3, rotation vector of R_cam_world @ R(global_orient)), pose (K x 3 rotation
-    vectors, flattened)]``.
+    """One mesh row as the body target (S + 6 + 6K,), the paper's parametrisation: ``[shape (S),
+    global orientation in the RGB camera frame (6D of R_cam_world @ R(global_orient)), pose (K 6D
+    joint rotations, flattened)]`` (6D: ``eh_models.rotations``, the first two rows of each matrix).
 
     The global orientation is expressed in the camera frame because that is what the wearer's
     images show (the world yaw is not observable from them); shape and the per-bone pose are
     relative quantities, the same in any frame. The translation is left out: the root is the BEV's.
     """
-    orient_cam = Rotation.from_matrix(R_cam_world @ Rotation.from_rotvec(global_orient).as_matrix()).as_rotvec()
-    return np.concatenate([np.ravel(shape), orient_cam, np.ravel(pose)]).astype(np.float32)
+    orient_cam = R_cam_world @ Rotation.from_rotvec(global_orient).as_matrix()
+    pose = np.asarray(pose, dtype=np.float64).reshape(-1, 3)
+    return np.concatenate([np.ravel(shape), matrix_to_6d(orient_cam), rotvec_to_6d(pose).ravel()]).astype(np.float32)
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,11 @@ import math
 from dataclasses import dataclass
 
 
+FUSIONS = ("sum", "concat")
+STREAMS = ("rgb", "left", "right", "bbox", "instance")
+DECODERS = ("bev", "mesh", "pose")
+
+
 @dataclass(frozen=True)
 class EgoFormerSettings:
     """Every knob of the EgoFormer model, losses and training loop."""
@@ -32,8 +37,18 @@ class EgoFormerSettings:
     """Attention heads (ViT-Base: 12)."""
     mlp_ratio: float = 4.0
     """MLP hidden width / D (ViT: 4)."""
+    fusion: str = "sum"
+    """How the streams are fused: ``"sum"`` (the paper, supplementary eqs. 4-5: F = F_left + F_rgb +
+    F_right + F_bbox + F_instance, each (B, D, h, w)) or ``"concat"`` (our earlier variant: the box
+    mask added to the RGB tokens, the four token sets tagged with view embeddings, concatenated and
+    run through ``fusion_depth`` transformer blocks; docs/egoformer.md)."""
     fusion_depth: int = 1
-    """Transformer blocks run over the concatenated tokens of all views + instance (our choice, docs/egoformer.md)."""
+    """``fusion="concat"`` only: transformer blocks over the concatenated tokens."""
+    streams: tuple[str, ...] = ("rgb", "left", "right", "bbox", "instance")
+    """``fusion="sum"``: the features summed into F (Table 4's input ablation drops some). The pose
+    head reads F_instance whatever this says; "rgb" is required."""
+    decoders: tuple[str, ...] = ("bev", "mesh", "pose")
+    """Decoders built and trained (Table 4's decoder ablation drops "mesh" or "pose"); "bev" is required."""
     mae_checkpoint: str | None = None
     """Local path of a timm-format MAE-Base state dict to initialise the encoders; None: from scratch."""
     # --- decoders ----------------------------------------------------------------------------
@@ -51,8 +66,10 @@ class EgoFormerSettings:
     """phi spans [-phi_max, +phi_max]; 75 deg covers the Aria RGB fisheye's ~150 deg horizontal field."""
     bev_sigma_bins: float = 1.5
     """Std of the Gaussian BEV target, in bins."""
-    num_body_params: int = 82
-    """Body-parameter vector length (SMPL: 10 shape + 24 x 3 pose rotation vectors)."""
+    num_body_params: int = 154
+    """Body-parameter vector length, the paper's parametrisation: shape + a 6D global orientation +
+    a 6D rotation per joint (``eh_models.rotations``); SMPL: 10 + 6 + 23 x 6 = 154. The asset sets
+    it from the meshes product (``annotation_dataset.body_vector_size``)."""
     body_hidden: int = 1024
     """Hidden width of the two-layer body-parameter head."""
     num_joints: int = 17
@@ -91,6 +108,14 @@ class EgoFormerSettings:
             raise ValueError(f"embed_dim {self.embed_dim} is not divisible by num_heads {self.num_heads}")
         if not 0 < self.rho_min_m < self.rho_max_m:
             raise ValueError(f"need 0 < rho_min_m < rho_max_m, got {self.rho_min_m}, {self.rho_max_m}")
+        if self.fusion not in FUSIONS:
+            raise ValueError(f"unknown fusion {self.fusion!r}; use one of {FUSIONS}")
+        if "rgb" not in self.streams or set(self.streams) - set(STREAMS):
+            raise ValueError(f"streams {self.streams} must include 'rgb' and be among {STREAMS}")
+        if self.fusion == "concat" and set(self.streams) != set(STREAMS):
+            raise ValueError("fusion='concat' fuses every stream; the stream ablation needs fusion='sum'")
+        if "bev" not in self.decoders or set(self.decoders) - set(DECODERS):
+            raise ValueError(f"decoders {self.decoders} must include 'bev' and be among {DECODERS}")
         if any(m > self.epochs for m in self.lr_milestones):
             raise ValueError(f"lr_milestones {self.lr_milestones} beyond epochs {self.epochs}")
 
@@ -119,8 +144,9 @@ class EgoFormerSettings:
         if unknown:
             raise ValueError(f"unknown EgoFormerSettings fields: {sorted(unknown)}")
         values = dict(values)
-        if "lr_milestones" in values:
-            values["lr_milestones"] = tuple(values["lr_milestones"])
+        for key in ("lr_milestones", "streams", "decoders"):
+            if key in values:
+                values[key] = tuple(values[key])
         return cls(**values)
 
 
@@ -141,7 +167,7 @@ def tiny_config(**changes) -> EgoFormerSettings:
     """
     epochs = changes.pop("epochs", 12)
     base = EgoFormerSettings(
-        image_height=64, image_width=48, embed_dim=64, depth=2, num_heads=2, fusion_depth=1,
+        image_height=64, image_width=48, embed_dim=64, depth=2, num_heads=2,
         deconv_channels=32, bev_bins_rho=16, bev_bins_phi=12, bev_sigma_bins=1.0,
         num_body_params=10, body_hidden=64, pose_sigma_px=1.0, lr=2e-3, weight_decay=0.01,
         epochs=epochs, lr_milestones=scaled_milestones(epochs), batch_size=32,

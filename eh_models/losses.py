@@ -35,7 +35,8 @@ def pose_loss(pred: torch.Tensor, target: torch.Tensor, joint_weights: torch.Ten
 
 
 class EgoFormerLoss(nn.Module):
-    """forward(output, batch) -> dict with 'bev', 'body', 'pose' and their weighted sum 'total' (scalars).
+    """forward(output, batch) -> dict with 'bev', 'body', 'pose' and their weighted sum 'total' (scalars;
+    0 for a head the model does not have).
 
     batch holds 'bev' (B, P, Q), 'body' (B, K), 'body_valid' (B,), 'pose' (B, J, H', W'), 'joint_weights' (B, J).
     """
@@ -45,10 +46,11 @@ class EgoFormerLoss(nn.Module):
         self.weights = {"bev": config.weight_bev, "body": config.weight_body, "pose": config.weight_pose}
 
     def forward(self, output: EgoFormerOutput, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        zero = output.bev.new_zeros(())  # a head the config leaves out (Table 4's ablation) adds nothing
         terms = {
             "bev": bev_loss(output.bev, batch["bev"]),
-            "body": body_loss(output.body, batch["body"], batch.get("body_valid")),
-            "pose": pose_loss(output.pose, batch["pose"], batch.get("joint_weights")),
+            "body": zero if output.body is None else body_loss(output.body, batch["body"], batch.get("body_valid")),
+            "pose": zero if output.pose is None else pose_loss(output.pose, batch["pose"], batch.get("joint_weights")),
         }
         terms["total"] = sum(self.weights[k] * v for k, v in terms.items())
         return terms

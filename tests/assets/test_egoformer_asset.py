@@ -55,8 +55,8 @@ def test_egoformer_model_trains_on_the_train_clips_and_stores_its_checkpoint(mat
     network, payload = load_checkpoint(path)
     assert payload["epoch"] == EPOCHS and payload["train_clips"] == ["tagging_s01"]
     assert payload["root_height_m"] == pytest.approx(model.root_height_m)
-    # meshes present: the body vector is sized to them (3 shape + 3 orientation + 2 x 3 pose)
-    assert network.config.num_body_params == 12 == model.config["num_body_params"]
+    # meshes present: the body vector is sized to them (3 shape + 6D orientation + 2 x 6D pose)
+    assert network.config.num_body_params == 21 == model.config["num_body_params"]
     assert sum(p.numel() for p in network.parameters()) == model.parameters
     boxes = products["boxes_2d"]
     ego_visible = int((boxes.visible & [str(v).endswith("/rgb") for v in boxes.view]).sum())

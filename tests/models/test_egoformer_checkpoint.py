@@ -98,3 +98,31 @@ def test_training_checkpoint_round_trip(tmp_path):
     torch.save({"model": {}}, bogus)
     with pytest.raises(ValueError, match="bogus.pt: not an EgoFormer training checkpoint"):
         read_checkpoint(bogus)
+
+
+@pytest.mark.parametrize("fusion", ["sum", "concat"])
+def test_checkpoint_records_the_fusion(tmp_path, fusion):
+    config = tiny_config(fusion=fusion)
+    torch.manual_seed(2)
+    model = EgoFormer(config).eval()
+    path = save_checkpoint(tmp_path / "last.pt", model, config, epoch=1)
+    assert read_checkpoint(path)["config"]["fusion"] == fusion
+    loaded, _ = load_checkpoint(path)
+    assert loaded.config.fusion == fusion
+
+
+def test_checkpoint_without_fusion_field_loads_as_concat(tmp_path):
+    # Checkpoints written before the field existed were trained with the concat fusion.
+    config = tiny_config(fusion="concat")
+    torch.manual_seed(3)
+    model = EgoFormer(config).eval()
+    path = save_checkpoint(tmp_path / "old.pt", model, config, epoch=1)
+    payload = read_checkpoint(path)
+    for key in ("fusion", "streams", "decoders"):
+        del payload["config"][key]
+    torch.save(payload, path)
+    loaded, _ = load_checkpoint(path)
+    assert loaded.config.fusion == "concat"
+    x = [torch.randn(2, 3, 64, 48) for _ in range(3)] + [torch.rand(2, 1, 64, 48), torch.randn(2, 3, 64, 48)]
+    with torch.no_grad():
+        assert torch.equal(model(*x).bev, loaded(*x).bev)

@@ -147,8 +147,8 @@ def test_meshes_rows_become_body_targets(products):
     p = products
     meshes = stand_in_meshes(p["poses_3d_refined"])
     size = body_vector_size(meshes)
-    assert size == 3 + 3 + 2 * 3
-    with pytest.raises(ValueError, match="meshes give 12 body parameters, config.num_body_params is 10"):
+    assert size == 3 + 6 + 2 * 6  # the paper's parametrisation: shape, 6D global orientation, 6D joints
+    with pytest.raises(ValueError, match="meshes give 21 body parameters, config.num_body_params is 10"):
         build_annotation_dataset(CLIP, p["clip_manifest"], p["camera_poses"], p["boxes_2d"], p["poses_3d_refined"],
                                  p["poses_2d"], meshes, CONFIG)
     config = CONFIG.replace(num_body_params=size)
@@ -163,10 +163,12 @@ def test_meshes_rows_become_body_targets(products):
     sample = ds[ds.records.index(r)]
     assert sample["body_valid"] and sample["body"].shape == (size,)
     np.testing.assert_allclose(sample["body"][:3].numpy(), meshes.shape[m], atol=1e-6)  # float32
-    np.testing.assert_allclose(sample["body"][6:].numpy(), meshes.pose[m].ravel(), atol=1e-6)
-    # The orientation is stored in the camera frame: mapped back to the world it is the mesh's.
     from scipy.spatial.transform import Rotation
-    R_cam = Rotation.from_rotvec(sample["body"][3:6].double().numpy()).as_matrix()
+    from eh_models.rotations import matrix_from_6d
+    joints = matrix_from_6d(sample["body"][9:].double().reshape(-1, 6)).numpy()  # 6D decodes to the mesh's rotations
+    np.testing.assert_allclose(joints, Rotation.from_rotvec(meshes.pose[m].reshape(-1, 3)).as_matrix(), atol=1e-5)
+    # The orientation is stored in the camera frame: mapped back to the world it is the mesh's.
+    R_cam = matrix_from_6d(sample["body"][3:9].double()).numpy()
     np.testing.assert_allclose(R_cam_world.T @ R_cam, Rotation.from_rotvec(meshes.global_orient[m]).as_matrix(), atol=1e-5)
     np.testing.assert_allclose(body_vector(meshes.shape[m], meshes.global_orient[m], meshes.pose[m], R_cam_world),
                                sample["body"].numpy())

@@ -40,8 +40,9 @@ def test_resize_pos_embed():
         resize_pos_embed(torch.randn(1, 1 + 12, 8), (4, 4))
 
 
-def test_egoformer_shapes_and_every_parameter_gets_a_gradient():
-    config = tiny_config()
+@pytest.mark.parametrize("fusion", ["sum", "concat"])
+def test_egoformer_shapes_and_every_parameter_gets_a_gradient(fusion):
+    config = tiny_config(fusion=fusion)
     torch.manual_seed(0)
     model = EgoFormer(config)
     batch = _batch(config)
@@ -61,8 +62,9 @@ def test_egoformer_shapes_and_every_parameter_gets_a_gradient():
     assert model.mask_embed.proj.weight.grad.abs().sum() > 0
 
 
-def test_mask_changes_the_bev_but_not_the_pose():
-    config = tiny_config()
+@pytest.mark.parametrize("fusion", ["sum", "concat"])
+def test_mask_changes_the_bev_but_not_the_pose(fusion):
+    config = tiny_config(fusion=fusion)
     torch.manual_seed(0)
     model = EgoFormer(config).eval()
     b = _batch(config, 2)
@@ -72,6 +74,72 @@ def test_mask_changes_the_bev_but_not_the_pose():
     assert (a.bev - c.bev).abs().max() > 1e-4
     # Pose comes from the crop encoding only (paper: instance features only), so exactly equal.
     assert torch.equal(a.pose, c.pose)
+
+
+def test_sum_fusion_is_the_sum_of_the_five_streams():
+    # The paper's eqs. 4-5: F = F_left + F_rgb + F_right + F_bbox + F_instance; BEV and mesh read F.
+    config = tiny_config()
+    assert config.fusion == "sum"
+    torch.manual_seed(0)
+    model = EgoFormer(config).eval()
+    b = _batch(config, 2)
+    inputs = [b[k] for k in ("rgb", "left", "right", "mask", "crop")]
+    with torch.no_grad():
+        f = model.features(*inputs)
+        assert set(f) == {"rgb", "left", "right", "bbox", "instance", "fused"}
+        assert torch.allclose(f["fused"], f["rgb"] + f["left"] + f["right"] + f["bbox"] + f["instance"], atol=1e-6)
+        # Zeroing the left image changes F by exactly the change of F_left, nothing else moves.
+        g = model.features(inputs[0], torch.zeros_like(inputs[1]), *inputs[2:])
+        assert (g["left"] - f["left"]).abs().max() > 1e-3
+        assert torch.allclose(g["fused"] - f["fused"], g["left"] - f["left"], atol=1e-5)
+        assert all(torch.equal(g[k], f[k]) for k in ("rgb", "right", "bbox", "instance"))
+        # The BEV head reads F: feeding it F gives the model's output.
+        out = model(*inputs)
+        assert torch.allclose(out.bev, model.bev_decoder(f["fused"]), atol=1e-6)
+        assert torch.allclose(out.body, model.body_decoder(f["fused"]), atol=1e-6)
+        assert torch.allclose(out.pose, model.pose_decoder(f["instance"]), atol=1e-6)
+    assert not hasattr(model, "fusion_norm")  # no extra transformer block in the paper's fusion
+
+
+def test_streams_and_decoders_ablations():
+    config = tiny_config(streams=("rgb", "left", "right"), decoders=("bev", "pose"))
+    torch.manual_seed(0)
+    model = EgoFormer(config).eval()
+    b = _batch(config, 2)
+    inputs = [b[k] for k in ("rgb", "left", "right", "mask", "crop")]
+    with torch.no_grad():
+        f = model.features(*inputs)
+        assert torch.allclose(f["fused"], f["rgb"] + f["left"] + f["right"], atol=1e-6)
+        out = model(*inputs)
+    assert out.body is None and out.pose.shape == (2, 17, *config.heatmap_size)
+    assert not hasattr(model, "body_decoder")
+    terms = EgoFormerLoss(config)(out, b)
+    assert float(terms["body"]) == 0.0 and torch.allclose(terms["total"], terms["bev"] + terms["pose"])
+    with pytest.raises(ValueError, match="must include 'rgb'"):
+        tiny_config(streams=("left", "right"))
+    with pytest.raises(ValueError, match="must include 'bev'"):
+        tiny_config(decoders=("mesh",))
+    with pytest.raises(ValueError, match="unknown fusion"):
+        tiny_config(fusion="mean")
+    with pytest.raises(ValueError, match="needs fusion='sum'"):
+        tiny_config(fusion="concat", streams=("rgb",))
+
+
+def test_rotation_6d_round_trip():
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    from eh_models.rotations import matrix_from_6d, rotvec_to_6d
+
+    rv = np.random.default_rng(0).normal(size=(5, 4, 3))
+    x = rotvec_to_6d(rv)
+    assert x.shape == (5, 4, 6)
+    R = matrix_from_6d(torch.from_numpy(x)).numpy()
+    np.testing.assert_allclose(R, Rotation.from_rotvec(rv.reshape(-1, 3)).as_matrix().reshape(5, 4, 3, 3), atol=1e-12)
+    # Any 6-vector decodes to a rotation (Gram-Schmidt).
+    M = matrix_from_6d(torch.randn(7, 6, dtype=torch.float64))
+    assert torch.allclose(M @ M.transpose(-1, -2), torch.eye(3, dtype=torch.float64).expand(7, 3, 3), atol=1e-12)
+    assert torch.allclose(torch.linalg.det(M), torch.ones(7, dtype=torch.float64))
 
 
 def test_synthetic_samples_are_valid_and_deterministic():

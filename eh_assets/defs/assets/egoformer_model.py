@@ -47,6 +47,9 @@ class EgoFormerModelConfig(dg.Config):
     seed: int = Field(0, description="Seed of initialisation and data order (training is deterministic per seed).")
     device: str = Field("auto", description="Torch device for training: 'auto' (CUDA when available, else CPU), "
                                             "'cpu', 'cuda' or 'cuda:N'.")
+    fusion: str = Field("sum", description="Stream fusion: 'sum' (the paper's eqs. 4-5: F_left + F_rgb + F_right + "
+                                           "F_bbox + F_instance) or 'concat' (our earlier variant: view embeddings + "
+                                           "a transformer block over the concatenated tokens; docs/egoformer.md).")
     mae_checkpoint: str = Field("", description="Local timm-format MAE-Base file to initialise the three encoders "
                                                 "('' : from scratch; the paper starts from MAE-Base).")
 
@@ -59,7 +62,7 @@ def _device(config: EgoFormerModelConfig) -> str:
 
 
 @dg.asset(
-    group_name=EGOFORMER_GROUP, owners=OWNERS, io_manager_key=PRODUCT_IO_MANAGER_KEY, code_version="1",
+    group_name=EGOFORMER_GROUP, owners=OWNERS, io_manager_key=PRODUCT_IO_MANAGER_KEY, code_version="2",  # 2: the paper's sum fusion and 6D body parametrisation (issue 22)
     kinds={"python", "parquet", "pytorch"}, pool="gpu",
     ins={name: dg.AssetIn(name, partition_mapping=_ALL) for name in _UPSTREAM},
     # Retraining is deliberate (UI, `eh annotate`): the model is trained once when it is missing and
@@ -81,7 +84,7 @@ def egoformer_model(context: dg.AssetExecutionContext, config: EgoFormerModelCon
     epochs = config.epochs if config.epochs is not None else DEFAULT_EPOCHS.get(config.preset)
     base = preset_config(config.preset, epochs, batch_size=config.batch_size, lr=config.lr,
                          image_height=config.image_height, image_width=config.image_width, seed=config.seed,
-                         mae_checkpoint=config.mae_checkpoint or None)
+                         mae_checkpoint=config.mae_checkpoint or None, fusion=config.fusion)
     model_config = base.replace(num_body_params=body_params_for({c: meshes[c] for c in train}, base.num_body_params))
     dataset = ConcatEgoFormerDataset([
         build_annotation_dataset(Path(clip_manifest[c].root), clip_manifest[c], camera_poses[c], boxes_2d[c],
