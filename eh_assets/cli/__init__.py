@@ -14,6 +14,7 @@ from eh_assets.cli.detect import detect
 from eh_assets.cli.evaluate import eval_app
 from eh_assets.cli.export import export_app
 from eh_assets.cli.models import models_app
+from eh_assets.cli.report import report_app
 from eh_assets.cli.synth import synth
 from eh_assets.cli.track import track_app
 from eh_assets.cli.ui import ui
@@ -48,5 +49,6 @@ app.add_typer(eval_app, name="eval")
 app.add_typer(export_app, name="export")
 app.add_typer(track_app, name="track")
 app.add_typer(models_app, name="models")
+app.add_typer(report_app, name="report")
 
 __all__ = ["app"]

@@ -3,8 +3,10 @@
 * :func:`ego_detections` — one device's RGB detections from ``estimates/detections.parquet``.
 * :func:`track_ego_view` — SORT, ByteTrack, or the 3D-aided ByteTrack (a :class:`RootEstimator`'s
   camera-frame roots mapped to the world through each frame's camera for the KF-3D) over them.
-  Table-1 rows: ``SimpleBaseline`` = the 3D-aided ByteTrack with
-  :class:`~eh_core.tracking.roots.GroundContactRootEstimator`, ``EgoFormer`` = the same with the
+  Table-1 rows: ``SimpleBaseline`` = the 3D-aided ByteTrack with the paper's root, the mean
+  monocular depth inside the box (:class:`~eh_core.tracking.roots.MonocularDepthRootEstimator`,
+  needs a depth model); ``ground-contact baseline`` = the same with our weight-free
+  :class:`~eh_core.tracking.roots.GroundContactRootEstimator`; ``EgoFormer`` = the same with the
   EgoFormer estimator; every tracker sees the same detections and the same settings.
 * :class:`EgoTracks` — the tracks of several trackers and devices of one clip (one product).
 * :func:`evaluate_ego_tracks` — HOTA / CLEAR / Identity (TrackEval's, :mod:`eh_core.metrics`)
@@ -39,12 +41,26 @@ DISPLAY_NAMES = {
     "sort": "SORT",
     "bytetrack": "ByteTrack",
     "simple_baseline": "SimpleBaseline",
-    "simple_baseline_depth": "SimpleBaseline (depth)",
+    "ground_contact": "ground-contact baseline",
     "egoformer": "EgoFormer",
 }
 """Row names of the table, by tracker label (a 3D-aided run is labelled by its estimator)."""
 
-TABLE_ORDER = ("sort", "bytetrack", "simple_baseline", "simple_baseline_depth", "egoformer")
+TABLE_ORDER = ("sort", "bytetrack", "simple_baseline", "ground_contact", "egoformer")
+
+NO_EGO_MOTION, EGO_MOTION = "none", "ego_motion"
+"""The two settings of Table 1: no camera-motion compensation (the paper's), and it for every tracker."""
+SETTINGS = (NO_EGO_MOTION, EGO_MOTION)
+EGO_MOTION_SUFFIX = "+ego"
+"""Appended to a run's tracker label under ``EgoTrackingConfig(ego_motion=True)``."""
+
+
+def split_label(label: str) -> tuple[str, str]:
+    """A run label -> (tracker, setting): ``"sort+ego"`` -> ``("sort", "ego_motion")``."""
+    if label.endswith(EGO_MOTION_SUFFIX):
+        return label[: -len(EGO_MOTION_SUFFIX)], EGO_MOTION
+    return label, NO_EGO_MOTION
+
 
 # MOTChallenge classes reused for the evaluation: 1 = a scored person, 8 = "distractor" (a
 # person too occluded to count: a tracker box on it is neither a hit nor a false positive).
@@ -71,6 +87,17 @@ class EgoTrackingConfig:
     gate the 3D cost never saturates inside the gate, so nearer roots always cost less."""
     gate_max_distance_m: float = 2.0
     """3D gate: roots farther apart cannot match (ByteTrackConfig's default)."""
+    ego_motion: bool = False
+    """Camera-motion compensation for *every* tracker or for none. False (the paper's setting): no
+    tracker sees the camera poses, every box prediction is the KF-2D's. True: every tracker gets
+    each frame's camera; SORT and ByteTrack move their predicted boxes by the camera's rotation
+    (``rotation_compensation``), the 3D-aided runs also re-anchor on their roots
+    (``reanchor_on_root``). Runs are labelled ``<tracker>+ego`` (:data:`EGO_MOTION_SUFFIX`)."""
+
+    @property
+    def setting(self) -> str:
+        """``"ego_motion"`` or ``"none"``: the Table-1 setting this config tracks under."""
+        return EGO_MOTION if self.ego_motion else NO_EGO_MOTION
 
     def bytetrack_3d(self) -> ByteTrackConfig:
         return dataclasses.replace(self.bytetrack, w3d=self.w3d, distance_scale_m=self.distance_scale_m,
@@ -193,8 +220,10 @@ def track_ego_view(
     mapped through the frame's camera to the world). ``fps``: frame rate (ByteTrack's buffer and
     the KF-3D time step). The run is labelled by the tracker, or by the estimator's name for
     ``bytetrack_3d``. Tracker and estimator CPU seconds are recorded separately in ``runs``.
-    ``bytetrack_3d`` also gets each frame's camera, so its predicted boxes follow the wearer's head
-    (``config.bytetrack.reanchor_on_root`` / ``rotation_compensation``, :mod:`ego_motion`).
+    With ``config.ego_motion`` every tracker gets each frame's camera, so its predicted boxes follow
+    the wearer's head (rotation for all; ``bytetrack_3d`` also re-anchors on its roots,
+    ``config.bytetrack.reanchor_on_root`` / ``rotation_compensation``, :mod:`ego_motion`), and the
+    run's label gets :data:`EGO_MOTION_SUFFIX`; without it no tracker sees the camera.
     """
     config = config or EgoTrackingConfig()
     if tracker not in EGO_TRACKERS:
@@ -207,7 +236,7 @@ def track_ego_view(
     if len(devices) != 1:
         raise ValueError(f"track_ego_view: frames of several devices {sorted(devices)}")
     device = frames[0].device
-    label = root_estimator.name if tracker == "bytetrack_3d" else tracker
+    label = (root_estimator.name if tracker == "bytetrack_3d" else tracker) + (EGO_MOTION_SUFFIX if config.ego_motion else "")
     det = ego_detections(detections, device)
     if tracker == "sort":
         engine: SortTracker | ByteTracker = SortTracker(config.sort)
@@ -235,12 +264,10 @@ def track_ego_view(
             estimated += len(roots_cam)
             valid += int(np.isfinite(roots_cam).all(axis=1).sum())
         start = time.process_time()
+        camera = ego.camera if config.ego_motion else None  # every tracker or none (the paper's setting)
         if tracker == "sort":
-            result = engine.update(xyxy_to_ltwh(boxes_xyxy), scores)
+            result = engine.update(xyxy_to_ltwh(boxes_xyxy), scores, camera=camera)
         else:
-            # only the 3D-aided run sees the camera (its box prediction follows the head's motion,
-            # ByteTrackConfig.reanchor_on_root); plain ByteTrack stays the paper's 2D baseline
-            camera = ego.camera if tracker == "bytetrack_3d" else None
             result = engine.update(xyxy_to_ltwh(boxes_xyxy), scores, roots_world, camera=camera)
         tracker_s += time.process_time() - start
         out_frame.append(np.full(len(result.track_ids), ego.frame, dtype=np.int64))
@@ -347,15 +374,17 @@ METRIC_COLUMNS = ("IDF1", "MOTA", "MOTP", "FP", "FN", "IDs", "Rcll", "Prcn", "HO
 
 def evaluate_ego_tracks(tracks: EgoTracks | Iterable[EgoTracks], capture_dir: str | Path | None = None,
                         rule: GroundTruthRule | None = None) -> list[dict]:
-    """One row per tracker: Table-1 metrics summed over the devices of each clip and over the
-    clips (TrackEval's COMBINED), plus speed.
+    """One row per run label (tracker and setting): Table-1 metrics summed over the devices of each
+    clip and over the clips (TrackEval's COMBINED), plus speed.
 
     ``tracks``: one clip's EgoTracks, or several (each evaluated against its own
     ``capture_dir`` attribute; ``capture_dir`` overrides it for a single clip). Row keys:
-    ``tracker`` (label), ``name`` (display name), :data:`METRIC_COLUMNS` (ratios as fractions;
+    ``tracker``, ``name`` (display name), :data:`METRIC_COLUMNS` (ratios as fractions;
     ``IDs`` = identity switches), ``frames`` (frames tracked, all runs), ``tracker_fps`` (frames
     per CPU second of the tracker alone), ``estimator_instances_per_s`` (root estimates per CPU
-    second; NaN for 2D trackers).
+    second; NaN for 2D trackers), ``label`` (the run label, e.g. ``sort+ego``), ``setting``
+    (``"none"`` | ``"ego_motion"``, :data:`SETTINGS`); ``tracker`` is the label without the setting.
+    Rows are ordered by setting, then :data:`TABLE_ORDER`.
     """
     items = [tracks] if isinstance(tracks, EgoTracks) else list(tracks)
     if capture_dir is not None and len(items) != 1:
@@ -371,13 +400,17 @@ def evaluate_ego_tracks(tracks: EgoTracks | Iterable[EgoTracks], capture_dir: st
             s[1] += run["tracker_seconds"]
             s[2] += run["roots_estimated"]
             s[3] += run["estimator_seconds"]
-    order = sorted(per_tracker, key=lambda t: (TABLE_ORDER.index(t) if t in TABLE_ORDER else len(TABLE_ORDER), t))
+    def rank(label: str) -> tuple:
+        tracker, setting = split_label(label)
+        return SETTINGS.index(setting), TABLE_ORDER.index(tracker) if tracker in TABLE_ORDER else len(TABLE_ORDER), tracker
+
     rows = []
-    for tracker in order:
-        summary = combine(per_tracker[tracker]).summary()
-        frames, tracker_s, instances, estimator_s = speed[tracker]
+    for label in sorted(per_tracker, key=rank):
+        summary = combine(per_tracker[label]).summary()
+        frames, tracker_s, instances, estimator_s = speed[label]
+        tracker, setting = split_label(label)
         rows.append({
-            "tracker": tracker, "name": DISPLAY_NAMES.get(tracker, tracker),
+            "label": label, "tracker": tracker, "setting": setting, "name": DISPLAY_NAMES.get(tracker, tracker),
             "IDF1": summary["IDF1"], "MOTA": summary["MOTA"], "MOTP": summary["MOTP"],
             "FP": int(summary["FP"]), "FN": int(summary["FN"]), "IDs": int(summary["IDSW"]),
             "Rcll": summary["CLR_Re"], "Prcn": summary["CLR_Pr"],
@@ -392,18 +425,20 @@ def evaluate_ego_tracks(tracks: EgoTracks | Iterable[EgoTracks], capture_dir: st
 # =========================================================================== the table
 @dataclasses.dataclass(frozen=True)
 class TrackingBenchmark(Product):
-    """The Table-1 comparison, one row per tracker (R rows).
+    """The Table-1 comparison, one row per tracker and setting (R rows).
 
-    Columns: ``tracker``, ``name`` (R,) str; ``IDF1 MOTA MOTP Rcll Prcn HOTA DetA AssA`` (R,) f8
+    Columns: ``tracker``, ``setting`` (``"none"``: no camera-motion compensation, the paper's;
+    ``"ego_motion"``: it for every tracker), ``name`` (R,) str; ``IDF1 MOTA MOTP Rcll Prcn HOTA DetA AssA`` (R,) f8
     fractions; ``FP FN IDs frames`` (R,) int64; ``tracker_fps`` (R,) f8 frames per CPU second of
     the tracker alone; ``estimator_instances_per_s`` (R,) f8 root estimates per CPU second (NaN
     for 2D trackers).
     Attributes: ``clips`` the clips evaluated; ``gt_rule`` the :class:`GroundTruthRule`.
     """
 
-    SCHEMA_VERSION = 1
+    SCHEMA_VERSION = 2  # 2: the setting column (issue 22)
 
     tracker: np.ndarray
+    setting: np.ndarray
     name: np.ndarray
     IDF1: np.ndarray
     MOTA: np.ndarray
@@ -430,7 +465,7 @@ class TrackingBenchmark(Product):
             if f.name in ("clips", "gt_rule"):
                 continue
             values = [r[f.name] for r in rows]
-            if f.name in ("tracker", "name"):
+            if f.name in ("tracker", "setting", "name"):
                 columns[f.name] = np.array(values, dtype=object).astype(str) if values else np.zeros(0, dtype=str)
             else:
                 columns[f.name] = np.array(values, dtype=np.int64 if f.name in ints else np.float64)
@@ -442,17 +477,17 @@ class TrackingBenchmark(Product):
 
 
 def benchmark_markdown(benchmark: TrackingBenchmark) -> str:
-    """The table as Markdown: Table 1's columns (percentages, counts), HOTA, tracker frames/s and
+    """The table as Markdown: tracker, setting (ego-motion compensation yes / no), Table 1's columns (percentages, counts), HOTA, tracker frames/s and
     estimator instances/s."""
-    head = ("| tracker | IDF1 | MOTA | MOTP | FP | FN | IDs | Rcll | Prcn | HOTA | DetA | AssA "
+    head = ("| tracker | ego-motion comp. | IDF1 | MOTA | MOTP | FP | FN | IDs | Rcll | Prcn | HOTA | DetA | AssA "
             "| tracker fps | estimator inst/s |")
-    lines = [head, "| --- " + "| ---: " * 13 + "|"]
+    lines = [head, "| --- | --- " + "| ---: " * 13 + "|"]
     for r in benchmark.rows():
         def pct(key: str) -> str:
             return f"{100 * r[key]:.1f}"
         est = r["estimator_instances_per_s"]
         lines.append(
-            f"| {r['name']} | {pct('IDF1')} | {pct('MOTA')} | {pct('MOTP')} | {r['FP']} | {r['FN']} | {r['IDs']} "
+            f"| {r['name']} | {'yes' if r['setting'] == EGO_MOTION else 'no'} | {pct('IDF1')} | {pct('MOTA')} | {pct('MOTP')} | {r['FP']} | {r['FN']} | {r['IDs']} "
             f"| {pct('Rcll')} | {pct('Prcn')} | {pct('HOTA')} | {pct('DetA')} | {pct('AssA')} "
             f"| {r['tracker_fps']:.0f} | {'-' if not np.isfinite(est) else f'{est:.0f}'} |"
         )
@@ -471,7 +506,7 @@ def track_clip(
     """Every tracker of ``trackers`` on every ego device of a clip, one EgoTracks.
 
     A name is ``"sort"``, ``"bytetrack"``, or the label of a 3D-aided ByteTrack run whose
-    estimator is ``estimators[name]`` (e.g. ``"simple_baseline"`` ->
+    estimator is ``estimators[name]`` (e.g. ``"ground_contact"`` ->
     ``GroundContactRootEstimator()``). ``manifest``: the clip's ClipManifest; ``camera_poses``:
     its CameraPoses (RGB poses and ground plane)."""
     from eh_core.tracking.roots import ego_frames

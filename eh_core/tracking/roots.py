@@ -1,16 +1,16 @@
 """3D person roots for the 3D-aided trackers: what an ego frame offers (:class:`EgoFrame`), the
-:class:`RootEstimator` protocol, and the two SimpleBaseline estimators (paper sec. 5, Table 1).
+:class:`RootEstimator` protocol, SimpleBaseline's estimator and our weight-free one (paper sec. 5, Table 1).
 
-* :class:`GroundContactRootEstimator` (``"simple_baseline"``, weight-free, the default): the
+* :class:`MonocularDepthRootEstimator` (``"simple_baseline"``, the paper's SimpleBaseline): a
+  pluggable monocular depth model (:class:`DepthModel`; :class:`OnnxDepthModel` runs an ONNX file
+  the user supplies: the paper uses MiDaS, and no depth weights ship with the project) gives a
+  depth map; the root lies on the ray through the box centre at the mean depth inside the box.
+* :class:`GroundContactRootEstimator` (``"ground_contact"``, the "ground-contact baseline", weight-free): the
   person stands on the ground plane. The box's ground-contact pixel (the middle of the box side
   that points "down" in the image, see :func:`image_down_directions`) is unprojected through the
   RGB lens (fisheye aware), the ray is intersected with the ground plane, and the root (pelvis)
   is that contact point moved ``contact_offset_m`` away from the camera along the ground and
-  raised along the plane normal by ``root_height_m``.
-* :class:`MonocularDepthRootEstimator` (``"simple_baseline_depth"``): a pluggable monocular
-  depth model (:class:`DepthModel`; :class:`OnnxDepthModel` runs an ONNX file) gives a depth
-  map; the root lies on the ray through the box centre at the median depth of the box's central
-  region plus half a body's depth.
+  raised along the plane normal by ``root_height_m``. Not in the paper; a separate Table-1 row.
 
 Both return roots in the RGB camera frame (OpenCV axes, metres); the tracker maps them to the
 world through the frame's camera pose for its KF-3D.
@@ -167,10 +167,11 @@ class GroundContactConfig:
 
 
 class GroundContactRootEstimator:
-    """SimpleBaseline's weight-free root: the box's ground contact on the ground plane, raised by
-    the pelvis height (module docstring)."""
+    """The ground-contact baseline's weight-free root: the box's ground contact on the ground plane,
+    raised by the pelvis height (module docstring). Not the paper's SimpleBaseline (that is
+    :class:`MonocularDepthRootEstimator`)."""
 
-    name = "simple_baseline"
+    name = "ground_contact"
 
     def __init__(self, config: GroundContactConfig | None = None) -> None:
         self.config = config or GroundContactConfig()
@@ -287,13 +288,16 @@ class OnnxDepthModel:
 
 @dataclasses.dataclass(frozen=True)
 class MonocularDepthConfig:
-    """Settings of the depth-based SimpleBaseline roots (project choices)."""
+    """Settings of SimpleBaseline's depth roots. Defaults are the paper's (the mean depth inside the box)."""
 
-    central_fraction: float = 0.5
-    """Side of the box's central region, as a fraction of the box: the median depth there is the
-    person's torso, not the background around the limbs."""
-    half_body_depth_m: float = 0.1
-    """The depth map sees the front of the body; the pelvis is about half a torso (~20 cm) deeper."""
+    central_fraction: float = 1.0
+    """Side of the region averaged, as a fraction of the box (1: the whole box, the paper's; 0.5 keeps
+    the torso, away from the background around the limbs)."""
+    statistic: str = "mean"
+    """``"mean"`` (the paper's) or ``"median"`` (robust to background pixels in the box) of the region's depths."""
+    half_body_depth_m: float = 0.0
+    """Added to the depth: the map sees the front of the body, the pelvis is about half a torso
+    (~0.1 m) deeper. 0: the paper's (none)."""
     upright_turns: int = 0
     """Quarter turns clockwise that make the RGB image upright before the depth network (depth
     networks are trained on upright photos): 1 for images in Aria sensor orientation (simulated
@@ -301,15 +305,17 @@ class MonocularDepthConfig:
 
 
 class MonocularDepthRootEstimator:
-    """SimpleBaseline with a monocular depth model: root = ray(box centre) at the median depth of
-    the box's central region + half a body's depth (``depth`` is z-depth, so the ray is scaled
-    to that z)."""
+    """SimpleBaseline (paper sec. 5): root = ray(box centre) at the mean depth inside the box of a
+    monocular depth map (``config``: region, statistic, offset; ``depth`` is z-depth, so the ray
+    is scaled to that z)."""
 
-    name = "simple_baseline_depth"
+    name = "simple_baseline"
 
     def __init__(self, model: DepthModel, config: MonocularDepthConfig | None = None) -> None:
         self.model = model
         self.config = config or MonocularDepthConfig()
+        if self.config.statistic not in ("mean", "median"):
+            raise ValueError(f"MonocularDepthConfig.statistic must be 'mean' or 'median', got {self.config.statistic!r}")
         self._cached: tuple[Path, np.ndarray] | None = None
 
     def depth_map(self, frame: EgoFrame) -> np.ndarray:
@@ -346,6 +352,7 @@ class MonocularDepthRootEstimator:
             values = patch[np.isfinite(patch) & (patch > 0)]
             if values.size == 0 or not np.all(np.isfinite(rays[i])):
                 continue
-            z = float(np.median(values)) + self.config.half_body_depth_m
+            stat = np.mean if self.config.statistic == "mean" else np.median
+            z = float(stat(values)) + self.config.half_body_depth_m
             out[i] = rays[i] * (z / rays[i, 2])
         return out

@@ -5,6 +5,11 @@ update the matched tracks, start a track from every unmatched detection, drop tr
 for more than ``max_age`` frames. A track is reported in a frame only when it was matched in
 it and has ``min_hits`` consecutive matches (or the run is still in its first ``min_hits``
 frames), as in abewley/sort ``Sort.update``; its box is the filter's posterior.
+
+Given each frame's ``camera`` (an ego view's posed camera; the ego-motion setting of
+``EgoTrackingConfig``), the predicted boxes are first moved by the camera's rotation since the
+previous frame (:func:`eh_core.tracking.ego_motion.follow_camera`, rotation only: SORT has no
+roots), the same camera-motion compensation the 3D trackers get; without a camera nothing changes.
 """
 
 from __future__ import annotations
@@ -13,7 +18,9 @@ import dataclasses
 
 import numpy as np
 
+from eh_core.cameras import PosedCamera
 from eh_core.tracking.association import association_cost, linear_assignment
+from eh_core.tracking.ego_motion import follow_camera
 from eh_core.tracking.track import FrameTracks, Track, check_detections
 
 
@@ -32,6 +39,9 @@ class SortConfig:
     its benchmark inputs were thresholded beforehand)."""
     motion: str = "kalman"
     """Box motion model: ``"kalman"`` (SORT's KF-2D) or ``"static"`` (none; ablation only)."""
+    ego_motion_std_px: float = 10.0
+    """With a ``camera``: uncertainty (pixels) of a centre moved with the camera's rotation, added to
+    the KF-2D's centre variance (ByteTrackConfig's value). Project setting."""
 
 
 class SortTracker:
@@ -42,9 +52,11 @@ class SortTracker:
         self.tracks: list[Track] = []
         self.frame = 0
         self._next_id = 1
+        self._camera: PosedCamera | None = None  # the previous frame's camera (ego motion)
 
-    def update(self, boxes_ltwh: np.ndarray, scores: np.ndarray) -> FrameTracks:
-        """One frame's detections, boxes (N, 4) ``ltwh`` and scores (N,) -> reported tracks."""
+    def update(self, boxes_ltwh: np.ndarray, scores: np.ndarray, camera: PosedCamera | None = None) -> FrameTracks:
+        """One frame's detections, boxes (N, 4) ``ltwh`` and scores (N,) -> reported tracks.
+        ``camera``: this frame's posed camera; with it the predictions follow the camera's rotation."""
         c = self.config
         boxes, scores, _ = check_detections(boxes_ltwh, scores)
         if c.min_score is not None:
@@ -57,6 +69,10 @@ class SortTracker:
                 track.hit_streak = 0
             track.time_since_update += 1
         self.tracks = [t for t in self.tracks if np.all(np.isfinite(t.box_ltwh))]  # collapsed boxes
+        if camera is not None:
+            follow_camera(self.tracks, camera, self._camera, reanchor=False, rotate=True,
+                          centre_std_px=c.ego_motion_std_px)
+            self._camera = camera
 
         predicted = np.array([t.box_ltwh for t in self.tracks]).reshape(-1, 4)
         cost = association_cost(predicted, boxes, min_iou=c.iou_threshold)

@@ -26,7 +26,8 @@ from eh_models.egoformer import EgoFormer
 from eh_models.model_product import EgoFormerModel
 
 DATA = Path(__file__).resolve().parents[2] / "data_samples"
-TRACKERS = ["sort", "bytetrack", "simple_baseline", "egoformer"]
+TRACKERS = ["sort", "bytetrack", "ground_contact", "egoformer"]
+LABELS = TRACKERS + [f"{t}+ego" for t in TRACKERS]  # both Table-1 settings: none, ego-motion for every tracker
 
 
 def _untrained_model(storage: Path) -> EgoFormerModel:
@@ -72,15 +73,16 @@ def test_the_test_clip_is_tracked_by_every_tracker_and_the_train_clip_skipped(ma
     assert meta_train["skipped"].value == "train clip"
 
     tracks = read_product(storage / "egoformer_tracks" / "fencing_s02.parquet")
-    assert tracks.skipped == "" and tracks.trackers == TRACKERS
+    assert tracks.skipped == "" and tracks.trackers == LABELS
     assert sorted({k.split("/")[1] for k in tracks.runs}) == ["aria01", "aria02", "aria03"]
-    for name in TRACKERS:
+    for name in LABELS:
         assert (tracks.tracker == name).sum() > 50, name  # a 60-frame clip with 2 people in view
-    assert np.isfinite(tracks.root_world[tracks.tracker == "simple_baseline"]).all(axis=1).mean() > 0.8
+    assert np.isfinite(tracks.root_world[tracks.tracker == "ground_contact"]).all(axis=1).mean() > 0.8
     meta = per_clip["fencing_s02"].asset_materializations_for_node("egoformer_tracks")[0].metadata
-    rows = {r["tracker"]: r for r in evaluate_ego_tracks(tracks)}
+    rows = {r["label"]: r for r in evaluate_ego_tracks(tracks)}
     # the asset's gt_* figures are the evaluation of its own product
-    assert meta["gt_simple_baseline_IDF1"].value == pytest.approx(rows["simple_baseline"]["IDF1"])
+    assert meta["gt_ground_contact_IDF1"].value == pytest.approx(rows["ground_contact"]["IDF1"])
+    assert meta["gt_ground_contact_ego_IDF1"].value == pytest.approx(rows["ground_contact+ego"]["IDF1"])
     assert meta["gt_bytetrack_IDs"].value == rows["bytetrack"]["IDs"]
     assert meta["egoformer_rows"].value == int((tracks.tracker == "egoformer").sum())
 
@@ -90,14 +92,43 @@ def test_the_benchmark_table_covers_the_test_clip(materialized):
     assert result.success
     bench = read_product(storage / "tracking_benchmark.parquet")
     assert isinstance(bench, TrackingBenchmark) and bench.clips == ["fencing_s02"]
-    assert bench.name.tolist() == ["SORT", "ByteTrack", "SimpleBaseline", "EgoFormer"]
+    names = ["SORT", "ByteTrack", "ground-contact baseline", "EgoFormer"]
+    assert bench.name.tolist() == names + names
+    assert bench.tracker.tolist() == TRACKERS + TRACKERS
+    assert bench.setting.tolist() == ["none"] * 4 + ["ego_motion"] * 4
     tracks = read_product(storage / "egoformer_tracks" / "fencing_s02.parquet")
-    expected = {r["tracker"]: r for r in evaluate_ego_tracks(tracks)}
-    for i, tracker in enumerate(bench.tracker):
-        assert bench.IDF1[i] == pytest.approx(expected[tracker]["IDF1"]) and bench.IDs[i] == expected[tracker]["IDs"]
-    assert np.isnan(bench.estimator_instances_per_s[:2]).all() and (bench.estimator_instances_per_s[2:] > 0).all()
+    expected = {(r["tracker"], r["setting"]): r for r in evaluate_ego_tracks(tracks)}
+    for i, key in enumerate(zip(bench.tracker, bench.setting)):
+        assert bench.IDF1[i] == pytest.approx(expected[key]["IDF1"]) and bench.IDs[i] == expected[key]["IDs"]
+    est = bench.estimator_instances_per_s
+    assert np.isnan(est[[0, 1, 4, 5]]).all() and (est[[2, 3, 6, 7]] > 0).all()
     meta = result.asset_materializations_for_node("tracking_benchmark")[0].metadata
-    assert "| SimpleBaseline |" in meta["table"].value and meta["clips"].value == 1
-    assert meta["simple_baseline_IDF1"].value == pytest.approx(bench.IDF1[2])
+    assert "| ground-contact baseline | no |" in meta["table"].value and meta["clips"].value == 1
+    assert "| SORT | yes |" in meta["table"].value
+    assert meta["ground_contact_IDF1"].value == pytest.approx(bench.IDF1[2])
+    assert meta["ground_contact_ego_IDF1"].value == pytest.approx(bench.IDF1[6])
     check = {e.asset_check_key.name: e for e in result.get_asset_check_evaluations()}
     assert check["every_tracker_on_every_test_clip"].passed
+
+
+def test_eh_report_tracking_prints_the_benchmark_product(materialized):
+    import json
+
+    from typer.testing import CliRunner
+
+    from eh_assets.cli import app
+
+    storage, *_ = materialized
+    bench = read_product(storage / "tracking_benchmark.parquet")
+    out = CliRunner().invoke(app, ["report", "tracking", "--json", "--storage-root", str(storage)])
+    assert out.exit_code == 0, out.output
+    rows = json.loads(out.stdout)
+    assert [(r["tracker"], r["setting"]) for r in rows] == list(zip(bench.tracker.tolist(), bench.setting.tolist()))
+    assert set(rows[0]) == {"tracker", "setting", "name", "IDF1", "MOTA", "MOTP", "FP", "FN", "IDs", "Rcll", "Prcn", "HOTA"}
+    for r, idf1, mota, fn in zip(rows, bench.IDF1, bench.MOTA, bench.FN):
+        assert r["IDF1"] == pytest.approx(idf1) and r["MOTA"] == pytest.approx(mota) and r["FN"] == fn
+    table = CliRunner().invoke(app, ["report", "tracking", "--storage-root", str(storage)])
+    assert table.exit_code == 0 and f"| SORT | no | {100 * bench.IDF1[0]:.1f} |" in table.stdout
+    missing = CliRunner().invoke(app, ["report", "tracking", "--json", "--storage-root", str(storage / "nowhere")])
+    assert missing.exit_code == 2 and "tracking_benchmark.parquet not found" in missing.output
+

@@ -70,7 +70,7 @@ def test_ground_contact_recovers_a_known_root(lens):
         contacts = [np.array([0.0, 3.0, 0.0]), np.array([0.0, 7.0, 0.0])]
     camera = _level_camera(model)
     estimator = GroundContactRootEstimator(GroundContactConfig(root_height_m=0.9, contact_offset_m=0.1))
-    assert isinstance(estimator, RootEstimator) and estimator.name == "simple_baseline"
+    assert isinstance(estimator, RootEstimator) and estimator.name == "ground_contact"
     boxes = np.concatenate([_box_on_contact(camera, c) for c in contacts])
     roots_cam = estimator.estimate(_frame(camera), boxes)
     expected = camera.world_to_camera(np.array([_root_over(c) for c in contacts]))
@@ -213,14 +213,14 @@ def test_onnx_depth_model_preprocesses_runs_and_resizes_back(tmp_path):
         model.depth(np.zeros((48, 64, 3), np.float32))
 
 
-def test_monocular_depth_root_is_the_centre_ray_at_the_median_depth_plus_half_a_body(tmp_path):
+def test_monocular_depth_root_is_the_centre_ray_at_the_depth_in_the_box_plus_half_a_body(tmp_path):
     path = tmp_path / "depth.onnx"
     _depth_graph(path, (12, 16), offset=3.0)
     image_path = tmp_path / "00001.png"  # lossless, so the depth is exactly the model's
     cv2.imwrite(str(image_path), _two_tone()[:, :, ::-1])
     camera = _level_camera(PinholeCamera(np.array([[50.0, 0, 31.5], [0, 50.0, 23.5], [0, 0, 1]]), 64, 48))
     estimator = MonocularDepthRootEstimator(OnnxDepthModel(path, (16, 12)), MonocularDepthConfig(half_body_depth_m=0.1))
-    assert isinstance(estimator, RootEstimator) and estimator.name == "simple_baseline_depth"
+    assert isinstance(estimator, RootEstimator) and estimator.name == "simple_baseline"  # the paper's SimpleBaseline
     boxes = np.array([[4.0, 10.0, 20.0, 40.0], [44.0, 2.0, 60.0, 30.0]])
     roots = estimator.estimate(_frame(camera, image_path), boxes)
     red = lambda value: (value / 255.0 - 0.485) / 0.229 + 3.0  # noqa: E731
@@ -228,5 +228,17 @@ def test_monocular_depth_root_is_the_centre_ray_at_the_median_depth_plus_half_a_
     centres = (boxes[:, :2] + boxes[:, 2:]) / 2
     np.testing.assert_allclose(camera.model.project(roots), centres, atol=1e-6)  # on the centre ray
     assert np.isnan(estimator.estimate(_frame(camera, image_path), np.array([[200.0, 200.0, 210.0, 220.0]]))).all()
+    # The paper's default: the *mean* depth over the whole box. A box with about 2/3 of its pixel
+    # columns in the left (red 200) half: mean ~ 2/3 d(200) + 1/3 d(100); median d(200).
+    straddle = np.array([[15.5, 10.0, 39.5, 30.0]])  # pixel columns 16..40: 16 left of 32, 9 right
+    paper = MonocularDepthRootEstimator(OnnxDepthModel(path, (16, 12)))
+    assert paper.config.statistic == "mean" and paper.config.central_fraction == 1.0
+    z = paper.estimate(_frame(camera, image_path), straddle)[0, 2]
+    median = MonocularDepthRootEstimator(OnnxDepthModel(path, (16, 12)), MonocularDepthConfig(statistic="median"))
+    z_median = median.estimate(_frame(camera, image_path), straddle)[0, 2]
+    assert z_median == pytest.approx(red(200), rel=1e-5)
+    assert z == pytest.approx(2 / 3 * red(200) + 1 / 3 * red(100), rel=2e-2)  # bilinear resize blurs the edge
+    with pytest.raises(ValueError, match="statistic"):
+        MonocularDepthRootEstimator(OnnxDepthModel(path, (16, 12)), MonocularDepthConfig(statistic="mode"))
     with pytest.raises(Exception, match="00002.png"):
         estimator.estimate(_frame(camera, tmp_path / "00002.png"), boxes)

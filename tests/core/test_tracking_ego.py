@@ -14,6 +14,7 @@ from eh_core.capture import read_manifest
 from eh_core.capture.estimates import Detections
 from eh_core.capture.groundtruth import read_ground_truth
 from eh_core.tracking.ego import (
+    EgoTrackingConfig,
     EgoTracks,
     GroundTruthRule,
     TrackingBenchmark,
@@ -90,37 +91,54 @@ def test_trackers_on_ground_truth_boxes_and_the_3d_roots_help(clip):
     keep = np.char.endswith(b.view.astype(str), "/rgb") & np.isfinite(b.box_visible).all(1) & (b.visible_fraction >= 0.3)
     det = Detections(view=b.view[keep], frame=b.frame[keep], box=b.box_visible[keep],
                      score=np.full(int(keep.sum()), 0.9, np.float32), source="gt", simulated=True, parameters={})
-    tracks = track_clip(CLIP, manifest, poses, det, ["sort", "bytetrack", "simple_baseline"],
-                        {"simple_baseline": GroundContactRootEstimator()})
-    assert sorted(tracks.runs) == sorted(f"{t}/{d}" for t in ("sort", "bytetrack", "simple_baseline")
+    tracks = track_clip(CLIP, manifest, poses, det, ["sort", "bytetrack", "ground_contact"],
+                        {"ground_contact": GroundContactRootEstimator()}, EgoTrackingConfig(ego_motion=True))
+    assert sorted(tracks.runs) == sorted(f"{t}+ego/{d}" for t in ("sort", "bytetrack", "ground_contact")
                                          for d in manifest.ego_devices)
-    assert tracks.trackers == ["sort", "bytetrack", "simple_baseline"]
+    assert tracks.trackers == ["sort+ego", "bytetrack+ego", "ground_contact+ego"]
     again = EgoTracks.from_table(tracks.to_table())
     np.testing.assert_array_equal(again.box, tracks.box)
     assert again.runs == tracks.runs
-    sb = tracks.tracker == "simple_baseline"
+    sb = tracks.tracker == "ground_contact+ego"
     assert np.isfinite(tracks.root_world[sb]).all(axis=1).mean() > 0.9  # tracked in 3D
     assert np.isnan(tracks.root_world[~sb]).all()  # 2D trackers have no roots
-    run = tracks.runs["simple_baseline/aria01"]
+    run = tracks.runs["ground_contact+ego/aria01"]
     assert run["roots_valid"] > 0.9 * run["roots_estimated"] and run["estimator_seconds"] > 0
     rows = {r["tracker"]: r for r in evaluate_ego_tracks(tracks)}
-    assert [r["name"] for r in evaluate_ego_tracks(tracks)] == ["SORT", "ByteTrack", "SimpleBaseline"]
+    assert [r["name"] for r in evaluate_ego_tracks(tracks)] == ["SORT", "ByteTrack", "ground-contact baseline"]
+    assert {r["setting"] for r in rows.values()} == {"ego_motion"}
     # Perfect boxes, yet the wearers' fast head turns (docs/synth.md: up to 400 deg/s at 20 fps)
     # move people tens of pixels per frame: measured IDF1 0.50 SORT, 0.61 ByteTrack, 0.93
     # SimpleBaseline, IDs 9 / 8 / 1 (deterministic: no randomness in trackers or data). The bounds
     # keep the ordering the paper reports with a margin of over half the measured gaps.
     assert rows["bytetrack"]["Rcll"] > 0.85 and rows["bytetrack"]["Prcn"] > 0.95
-    assert rows["simple_baseline"]["IDF1"] > rows["bytetrack"]["IDF1"] + 0.1
-    assert rows["simple_baseline"]["IDs"] < rows["bytetrack"]["IDs"]
+    assert rows["ground_contact"]["IDF1"] > rows["bytetrack"]["IDF1"] + 0.1
+    assert rows["ground_contact"]["IDs"] < rows["bytetrack"]["IDs"]
+
+    # The paper's setting: no tracker sees the camera. Same detections, so the rows differ only by the
+    # compensation; the 2D trackers' predictions then lag the head turns (SORT/ByteTrack get rotation
+    # compensation only with ego_motion).
+    plain = track_clip(CLIP, manifest, poses, det, ["sort", "bytetrack", "ground_contact"],
+                       {"ground_contact": GroundContactRootEstimator()})
+    assert plain.trackers == ["sort", "bytetrack", "ground_contact"]
+    both = evaluate_ego_tracks([combine_ego_tracks([plain, tracks])])
+    assert [(r["tracker"], r["setting"]) for r in both] == [
+        (t, s) for s in ("none", "ego_motion") for t in ("sort", "bytetrack", "ground_contact")]
+    by = {(r["tracker"], r["setting"]): r for r in both}
+    for t in ("sort", "bytetrack"):
+        assert by[(t, "ego_motion")]["IDF1"] != by[(t, "none")]["IDF1"], t  # the 2D trackers got the camera too
+    # Measured (deterministic): IDF1 / IDs without -> with compensation: SORT 0.50 / 9 -> 0.86 / 3,
+    # ByteTrack 0.61 / 8 -> 0.84 / 4, ground-contact 0.93 / 1 -> 0.96 / 1.
+    assert by[("sort", "ego_motion")]["IDF1"] > by[("sort", "none")]["IDF1"] + 0.15
 
     bench = TrackingBenchmark.from_rows(list(rows.values()), clips=[manifest.clip])
     back = TrackingBenchmark.from_table(bench.to_table())
-    for name in ("tracker", "IDF1", "IDs", "estimator_instances_per_s"):
+    for name in ("tracker", "setting", "IDF1", "IDs", "estimator_instances_per_s"):
         np.testing.assert_array_equal(getattr(back, name), getattr(bench, name))  # NaN == NaN here
     assert back.clips == [manifest.clip] and back.gt_rule["min_visible_fraction"] == 0.3
     table = benchmark_markdown(bench)
-    assert table.count("\n") == 2 + 2 and "| SimpleBaseline |" in table and "IDF1" in table.splitlines()[0]
-    assert f"| {100 * rows['simple_baseline']['IDF1']:.1f} |" in table
+    assert table.count("\n") == 2 + 2 and "| ground-contact baseline | yes |" in table and "IDF1" in table.splitlines()[0]
+    assert f"| {100 * rows['ground_contact']['IDF1']:.1f} |" in table
 
 
 def test_runs_combine_and_bad_calls_are_refused(clip):
