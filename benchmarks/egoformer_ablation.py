@@ -9,7 +9,7 @@ Every variant is the ``tiny_config`` model (2 blocks, D 64, 2 heads, 64 x 48 inp
 with ``EgoFormerSettings.streams`` / ``decoders`` / ``fusion`` changed, trained with the same seed
 on the annotations of the synthetic train clips (``benchmarks/tracking.py``'s ``train_egoformer_on``:
 the pipeline's own annotation assets; no meshes, so the mesh head has no targets there and
-"no mesh" only drops its parameters), then used as the root estimator of the 3D-aided ByteTrack on
+"no mesh" only drops its parameters; checkpoints cached under ``--root/.egoformer_models``), then used as the root estimator of the 3D-aided ByteTrack on
 the synthetic test clips (seeds 101, ...), scored as Table 1 in the paper's setting (no
 camera-motion compensation, ``EgoTrackingConfig()``'s 3D weights). The stream ablation sums only
 the listed features into F; the pose head always reads F_instance (docs/egoformer.md).
@@ -52,7 +52,7 @@ def main() -> None:
     parser.add_argument("--people", type=int, default=4)
     parser.add_argument("--train-seeds", type=int, nargs="+", default=[100])
     parser.add_argument("--train-frames", type=int, default=100)
-    parser.add_argument("--epochs", type=int, default=40)
+    parser.add_argument("--epochs", type=int, default=12, help="tiny_config's own 12 (the asset trains 40)")
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     parser.add_argument("--json", type=Path, help="also write the rows here")
     args = parser.parse_args()
@@ -63,8 +63,7 @@ def main() -> None:
     for key in args.variants:
         title, changes = VARIANTS[key]
         start = time.perf_counter()
-        estimator, info = train_egoformer_on(train, args.root / f".ablation_{key}_{'-'.join(map(str, args.train_seeds))}",
-                                             args.epochs, **changes)
+        estimator, info = train_egoformer_on(train, args.root / ".egoformer_models", args.epochs, **changes)
         tracks = [track_clip(c, read_manifest(c, clip=c.name), camera_poses_from_ground_truth(c), read_detections(c),
                              ["egoformer"], {"egoformer": estimator}, config) for c in tests]
         (r,) = evaluate_ego_tracks(tracks)

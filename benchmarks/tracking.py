@@ -123,21 +123,38 @@ def train_dataset(train_clips: list[Path], config):
 
 def train_egoformer_on(train_clips: list[Path], work: Path, epochs: int, **changes):
     """(EgoFormerRootEstimator, info dict): the tiny EgoFormer (``changes``: config fields, e.g.
-    ``fusion``, ``streams``, ``decoders``) trained on the train clips' annotations."""
+    ``fusion``, ``streams``, ``decoders``) trained on the train clips' annotations, or read back from
+    ``work / checkpoints`` when a checkpoint of the same config and data is there (its name hashes
+    both; training is deterministic, so it is the model a rerun would train)."""
     import torch
 
-    from eh_models.model_product import preset_config, train_model_product
+    from eh_models.checkpoint import atomic_torch_save, read_checkpoint
+    from eh_models.model_product import checkpoint_name, preset_config, train_model_product
+    from eh_models.root_estimator import EgoFormerRootEstimator
 
     torch.set_num_threads(1)
     config = preset_config("tiny", epochs).replace(**changes) if changes else preset_config("tiny", epochs)
     dataset, notes = train_dataset(train_clips, config)
+    cached = work / "checkpoints" / checkpoint_name(config, dataset.clips, dataset.fingerprint())
     start = time.perf_counter()
-    model = train_model_product(config, dataset, work / "checkpoints")
-    info = {"samples": model.samples, "epochs": len(model.history), "clips": len(train_clips),
-            "annotation": ", ".join(sorted(set(notes))),
-            "train_s": time.perf_counter() - start, "loss_first": model.history[0]["loss_total"],
-            "loss_last": model.history[-1]["loss_total"], "parameters": model.parameters}
-    return model.root_estimator(device="cpu"), info
+    if cached.is_file():  # the same config and data (the name hashes both): training is deterministic
+        estimator = EgoFormerRootEstimator(cached, device="cpu")
+        payload = read_checkpoint(cached)
+        history, samples = payload["history"], len(dataset)
+        parameters = sum(p.numel() for p in estimator.model.parameters())
+        train_s, how = float(payload.get("train_s", float("nan"))), "cached checkpoint"
+    else:
+        model = train_model_product(config, dataset, work / "checkpoints")
+        payload = read_checkpoint(model.checkpoint_path)
+        payload["train_s"] = train_s = time.perf_counter() - start
+        atomic_torch_save(payload, model.checkpoint_path)
+        estimator, history, samples, parameters = model.root_estimator(device="cpu"), model.history, model.samples, model.parameters
+        how = "trained"
+    info = {"samples": samples, "epochs": len(history), "clips": len(train_clips),
+            "annotation": ", ".join(sorted(set(notes))) + f", {how}",
+            "train_s": train_s, "loss_first": history[0]["loss_total"],
+            "loss_last": history[-1]["loss_total"], "parameters": parameters}
+    return estimator, info
 
 
 def tune_3d_weights(clip: Path, w3d_grid: list[float], scale_grid: list[float]) -> tuple[EgoTrackingConfig, list]:
@@ -222,7 +239,7 @@ def main() -> None:
         print(f"-> w3d {config.w3d}, distance_scale_m {config.distance_scale_m}", flush=True)
     if not args.no_egoformer:
         try:
-            work = args.root / f".egoformer_{args.fusion}_{'-'.join(map(str, args.train_seeds))}"
+            work = args.root / ".egoformer_models"
             estimators["egoformer"], info = train_egoformer_on(train, work, args.epochs, fusion=args.fusion)
             trackers.append("egoformer")
             note = (f"EgoFormer: tiny config ({info['parameters']:,} parameters, fusion {args.fusion}), "

@@ -12,9 +12,14 @@ from eh_models.config import EgoFormerSettings
 from eh_models.egoformer import EgoFormerOutput
 
 
-def bev_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """Mean squared error over (B, P, Q)."""
-    return ((pred - target) ** 2).mean()
+def bev_loss(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor | None = None) -> torch.Tensor:
+    """Mean squared error over (B, P, Q), over the instances with ``valid`` (B,) true (all without it;
+    photo samples mixed in for the pose head have no BEV target)."""
+    per_instance = ((pred - target) ** 2).mean((-2, -1))
+    if valid is None:
+        return per_instance.mean()
+    w = valid.to(per_instance.dtype)
+    return (per_instance * w).sum() / w.sum().clamp_min(1.0)
 
 
 def body_loss(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor | None = None) -> torch.Tensor:
@@ -38,7 +43,8 @@ class EgoFormerLoss(nn.Module):
     """forward(output, batch) -> dict with 'bev', 'body', 'pose' and their weighted sum 'total' (scalars;
     0 for a head the model does not have).
 
-    batch holds 'bev' (B, P, Q), 'body' (B, K), 'body_valid' (B,), 'pose' (B, J, H', W'), 'joint_weights' (B, J).
+    batch holds 'bev' (B, P, Q), 'bev_valid' (B,) (optional), 'body' (B, K), 'body_valid' (B,), 'pose' (B, J, H', W'),
+    'joint_weights' (B, J).
     """
 
     def __init__(self, config: EgoFormerSettings) -> None:
@@ -48,7 +54,7 @@ class EgoFormerLoss(nn.Module):
     def forward(self, output: EgoFormerOutput, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         zero = output.bev.new_zeros(())  # a head the config leaves out (Table 4's ablation) adds nothing
         terms = {
-            "bev": bev_loss(output.bev, batch["bev"]),
+            "bev": bev_loss(output.bev, batch["bev"], batch.get("bev_valid")),
             "body": zero if output.body is None else body_loss(output.body, batch["body"], batch.get("body_valid")),
             "pose": zero if output.pose is None else pose_loss(output.pose, batch["pose"], batch.get("joint_weights")),
         }

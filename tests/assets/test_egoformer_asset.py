@@ -104,3 +104,14 @@ def test_no_train_clip_is_a_clear_error(products, tmp_path):
     (failure,) = result.get_step_failure_events()
     assert "no clip has split 'train' (clips: ['only'])" in str(failure.step_failure_data.error)
     assert not (tmp_path / "egoformer_model.parquet").exists()
+
+
+def test_real_keypoint_photos_mix_into_the_pose_training(products, realdata, tmp_path):
+    result = materialize_egoformer([egoformer_model], {"tagging_s01": products}, tmp_path, {"ops": {"egoformer_model": {
+        "config": {"epochs": 1, "pose_photos": str(realdata), "pose_photo_sets": ["coco"]}}}})
+    assert result.success
+    meta = result.asset_materializations_for_node("egoformer_model")[0].metadata
+    boxes = products["boxes_2d"]
+    ego_visible = int((boxes.visible & [str(v).endswith("/rgb") for v in boxes.view]).sum())
+    assert meta["pose_photo_people"].value == 12  # the COCO val2017 people with labelled joints
+    assert read_product(tmp_path / "egoformer_model.parquet").samples == ego_visible + 12

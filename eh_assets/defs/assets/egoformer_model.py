@@ -22,6 +22,7 @@ from eh_core.meshes import Meshes
 from eh_core.poses import Poses2D, Poses3DRefined
 from eh_models.annotation_dataset import ConcatEgoFormerDataset, body_params_for, build_annotation_dataset
 from eh_models.model_product import HISTORY_LOSSES, EgoFormerModel, loss_dropped, preset_config, train_model_product
+from eh_models.photo_dataset import KeypointPhotoDataset, PoseMixDataset, photo_people
 from eh_models.root_estimator import resolve_device
 from eh_models.train import evaluate
 
@@ -50,6 +51,11 @@ class EgoFormerModelConfig(dg.Config):
     fusion: str = Field("sum", description="Stream fusion: 'sum' (the paper's eqs. 4-5: F_left + F_rgb + F_right + "
                                            "F_bbox + F_instance) or 'concat' (our earlier variant: view embeddings + "
                                            "a transformer block over the concatenated tokens; docs/egoformer.md).")
+    pose_photos: str = Field("", description="Real keypoint photos mixed into the 2D-pose training (the paper mixes "
+                                             "COCO in): a folder laid out as ../shared/realdata (eh_core.realdata."
+                                             "keypoint_sets); '' : none. Pose targets only, no BEV / body loss.")
+    pose_photo_sets: list[str] = Field(["coco", "crowdpose", "aic", "posetrack18"],
+                                       description="Keypoint sets of pose_photos to mix in.")
     mae_checkpoint: str = Field("", description="Local timm-format MAE-Base file to initialise the three encoders "
                                                 "('' : from scratch; the paper starts from MAE-Base).")
 
@@ -93,6 +99,10 @@ def egoformer_model(context: dg.AssetExecutionContext, config: EgoFormerModelCon
     ])
     if len(dataset) == 0:
         raise ValueError(f"egoformer_model: the train clips {train} have no visible ego RGB box to learn from")
+    ego_dataset = dataset
+    if config.pose_photos:
+        people = photo_people(config.pose_photos, config.pose_photo_sets)
+        dataset = PoseMixDataset(ego_dataset, KeypointPhotoDataset(model_config, people))
     storage = context.resources.product_io_manager.storage.resolved()
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # CPU: small ops on shared cores, where more threads cost more than they give
@@ -100,7 +110,7 @@ def egoformer_model(context: dg.AssetExecutionContext, config: EgoFormerModelCon
         product = train_model_product(model_config, dataset, asset_folder(storage, context.asset_key) / "checkpoints",
                                       on_epoch=lambda row: context.log.info(f"epoch {row['epoch']}: {row}"),
                                       device=device)
-        fit = evaluate(product.root_estimator(device=device).model, dataset, model_config.batch_size)
+        fit = evaluate(product.root_estimator(device=device).model, ego_dataset, model_config.batch_size)
     finally:
         torch.set_num_threads(threads)
     dropped, first, last = loss_dropped(product.history)
@@ -110,7 +120,8 @@ def egoformer_model(context: dg.AssetExecutionContext, config: EgoFormerModelCon
         "epochs": len(product.history), "seconds": product.seconds, "parameters": product.parameters,
         **{f"{k}_final": float(final[k]) for k in HISTORY_LOSSES}, "loss_total_first": first,
         "train_bev_acc": float(fit["val_bev_acc"]), "train_root_xz_median_m": float(fit["val_root_xz_median_m"]),
-        "body_targets": int(sum(r.body_valid for d in dataset.datasets for r in d.records)),
+        "body_targets": int(sum(r.body_valid for d in ego_dataset.datasets for r in d.records)),
+        "pose_photo_people": len(dataset) - len(ego_dataset),
         "root_height_m": product.root_height_m, "device": product.device, "preset": config.preset,
         "checkpoint": dg.MetadataValue.path(product.checkpoint_path),
         "history": markdown_table(["epoch", "lr", *HISTORY_LOSSES, "seconds"], [
