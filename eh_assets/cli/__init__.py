@@ -15,6 +15,7 @@ from eh_assets.cli.evaluate import eval_app
 from eh_assets.cli.export import export_app
 from eh_assets.cli.importers import import_app
 from eh_assets.cli.models import models_app
+from eh_assets.cli.report import report_app
 from eh_assets.cli.synth import synth
 from eh_assets.cli.track import track_app
 from eh_assets.cli.ui import ui
@@ -50,5 +51,6 @@ app.add_typer(export_app, name="export")
 app.add_typer(track_app, name="track")
 app.add_typer(models_app, name="models")
 app.add_typer(import_app, name="import")
+app.add_typer(report_app, name="report")
 
 __all__ = ["app"]

@@ -55,8 +55,8 @@ def test_egoformer_model_trains_on_the_train_clips_and_stores_its_checkpoint(mat
     network, payload = load_checkpoint(path)
     assert payload["epoch"] == EPOCHS and payload["train_clips"] == ["tagging_s01"]
     assert payload["root_height_m"] == pytest.approx(model.root_height_m)
-    # meshes present: the body vector is sized to them (3 shape + 3 orientation + 2 x 3 pose)
-    assert network.config.num_body_params == 12 == model.config["num_body_params"]
+    # meshes present: the body vector is sized to them (3 shape + 6D orientation + 2 x 6D pose)
+    assert network.config.num_body_params == 21 == model.config["num_body_params"]
     assert sum(p.numel() for p in network.parameters()) == model.parameters
     boxes = products["boxes_2d"]
     ego_visible = int((boxes.visible & [str(v).endswith("/rgb") for v in boxes.view]).sum())
@@ -104,3 +104,14 @@ def test_no_train_clip_is_a_clear_error(products, tmp_path):
     (failure,) = result.get_step_failure_events()
     assert "no clip has split 'train' (clips: ['only'])" in str(failure.step_failure_data.error)
     assert not (tmp_path / "egoformer_model.parquet").exists()
+
+
+def test_real_keypoint_photos_mix_into_the_pose_training(products, realdata, tmp_path):
+    result = materialize_egoformer([egoformer_model], {"tagging_s01": products}, tmp_path, {"ops": {"egoformer_model": {
+        "config": {"epochs": 1, "pose_photos": str(realdata), "pose_photo_sets": ["coco"]}}}})
+    assert result.success
+    meta = result.asset_materializations_for_node("egoformer_model")[0].metadata
+    boxes = products["boxes_2d"]
+    ego_visible = int((boxes.visible & [str(v).endswith("/rgb") for v in boxes.view]).sum())
+    assert meta["pose_photo_people"].value == 12  # the COCO val2017 people with labelled joints
+    assert read_product(tmp_path / "egoformer_model.parquet").samples == ego_visible + 12
