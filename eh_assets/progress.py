@@ -115,9 +115,22 @@ def asset_run(context: Any) -> Iterator[None]:
         context.log.info(line)
 
 
+def _takes_context(fn: Callable[..., Any]) -> bool:
+    """Whether Dagster passes ``fn`` a context: its first parameter is named ``context`` (or
+    ``_``) or annotated with a context type, the rule Dagster applies."""
+    params = list(inspect.signature(fn).parameters.values())
+    if not params:
+        return False
+    first = params[0]
+    return first.name in ("context", "_context", "_") or "Context" in str(first.annotation)
+
+
 def timed(fn: Callable[..., Any]) -> Callable[..., Any]:
     """``fn`` (an asset's compute function, plain or generator) inside :func:`asset_run`; the
     signature Dagster reads is ``fn``'s own (``functools.wraps``)."""
+
+    if not _takes_context(fn):
+        return fn  # nothing to log through: an asset without a context gets no start / end lines
 
     def context_of(args, kwargs):
         return kwargs["context"] if "context" in kwargs else args[0]
