@@ -223,7 +223,8 @@ def annotate_clips(
         if reuse_root is not None:
             run_assets = _reuse_upstream(per_clip, reuse_root, resources, clip)
         if executor != "in_process":
-            with execute_out_of_process(instance, [k for a in run_assets for k in a.keys], clip, clip_config,
+            with execute_out_of_process(instance, [k for a in run_assets for k in a.keys], clip,
+                                        _ops_of(clip_config, run_assets),
                                         {"eh/command": "annotate", **host_tags()}, executor, scheduler,
                                         data_root, storage_root) as result:
                 outcomes += _outcomes(result, run_assets, clip)
@@ -235,7 +236,7 @@ def annotate_clips(
             resources=resources,
             partition_key=clip,
             raise_on_error=False,
-            run_config=clip_config,
+            run_config=_ops_of(clip_config, run_assets),
             tags={"eh/command": "annotate", **host_tags()},
         )
         outcomes += _outcomes(result, run_assets, clip)
@@ -271,9 +272,27 @@ def annotate_clips(
 ESTIMATOR_FIELDS = {"boxes_2d": "detector", "poses_2d": "estimator"}
 
 
+# cylinders' detector finds the people of an exo-only capture (no wearers; it reads no detector on a
+# wearer capture): the same choice as boxes_2d's, where it supports it (no ONNX path there).
+EXO_ONLY_DETECTOR = ("cylinders", "detector", ("simulated", "blazepose"))
+
+
 def _estimator_ops(assets: Sequence[object], choice: str) -> dict:
     names = {a.node_def.name for a in assets if isinstance(a, dg.AssetsDefinition)}
-    return {op: {"config": {field: choice}} for op, field in ESTIMATOR_FIELDS.items() if op in names}
+    ops = {op: {"config": {field: choice}} for op, field in ESTIMATOR_FIELDS.items() if op in names}
+    op, field, supported = EXO_ONLY_DETECTOR
+    if op in names and choice in supported:
+        ops[op] = {"config": {field: choice}}
+    return ops
+
+
+def _ops_of(run_config: dict, assets: Sequence[object]) -> dict:
+    """``run_config`` with op config only for ``assets`` (a run that reuses products selects fewer)."""
+    if "ops" not in run_config:
+        return run_config
+    names = {a.node_def.name for a in assets if isinstance(a, dg.AssetsDefinition)}
+    ops = {op: cfg for op, cfg in run_config["ops"].items() if op in names}
+    return {**{k: v for k, v in run_config.items() if k != "ops"}, **({"ops": ops} if ops else {})}
 
 
 def _reuse_upstream(assets: list[dg.AssetsDefinition], reuse_root: Path, resources: dict[str, object],

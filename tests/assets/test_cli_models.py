@@ -90,14 +90,16 @@ def test_detect_bad_input_names_the_file(tmp_path, models):
     assert result.exit_code == 1 and "pose_detection.tflite: model file not found" in result.output
 
 
-def test_annotate_estimators_sets_both_configs_and_reuse_copies_only_upstream(tmp_path):
-    from eh_assets.cli.annotate_runner import _estimator_ops, _reuse_upstream, annotation_assets
+def test_annotate_estimators_sets_every_estimator_config_and_reuse_copies_only_upstream(tmp_path):
+    from eh_assets.cli.annotate_runner import _estimator_ops, _ops_of, _reuse_upstream, annotation_assets
     from eh_assets.definitions import build_resources
     from eh_assets.defs.io_manager import product_path
 
     assets = [a for a in annotation_assets() if isinstance(a, dg.AssetsDefinition)]
     assert _estimator_ops(assets, "blazepose") == {"boxes_2d": {"config": {"detector": "blazepose"}},
-                                                   "poses_2d": {"config": {"estimator": "blazepose"}}}
+                                                   "poses_2d": {"config": {"estimator": "blazepose"}},
+                                                   "cylinders": {"config": {"detector": "blazepose"}}}
+    assert "cylinders" not in _estimator_ops(assets, "onnx")  # no ONNX path for exo-only people
     old, new = tmp_path / "old", tmp_path / "new"
     for name in ("clip_manifest", "camera_poses", "cylinders", "boxes_2d", "poses_2d"):
         path = product_path(old, dg.AssetKey(name), "clip")
@@ -108,6 +110,9 @@ def test_annotate_estimators_sets_both_configs_and_reuse_copies_only_upstream(tm
     assert {"boxes_2d", "poses_2d", "poses_3d"} <= names and not names & {"clip_manifest", "camera_poses", "cylinders"}
     assert product_path(new, dg.AssetKey("camera_poses"), "clip").read_bytes() == b"camera_poses"
     assert not product_path(new, dg.AssetKey("boxes_2d"), "clip").exists()  # made again, never copied
+    # the run of what remains gets op config only for the ops it runs (cylinders was copied)
+    config = _ops_of({"loggers": {}, "ops": _estimator_ops(assets, "blazepose")}, remaining)
+    assert set(config["ops"]) == {"boxes_2d", "poses_2d"}
 
 
 def test_annotate_refuses_an_unknown_estimator(tmp_path):
