@@ -13,9 +13,9 @@ similarities, then the points) and in the residual vector (exo cameras, then dev
 per observation); :func:`pack`, :func:`unpack`, :func:`residuals` and :func:`jac_sparsity`
 work on it at module level, and :func:`bundle_adjust_rig` runs the fit.
 
-Written with scipy ``least_squares`` (sparse Jacobian by finite differences) rather than
-pycolmap's bundle adjuster: pycolmap has no parameter block for "a VIO trajectory under an
-unknown similarity" nor for one pose shared by several images.
+Written with scipy ``least_squares`` (sparse Jacobian by finite differences, or :func:`jacobian`)
+rather than pycolmap's bundle adjuster: pycolmap has no parameter block for "a VIO trajectory
+under an unknown similarity" nor for one pose shared by several images.
 
 Pixels: observations are COLMAP's (centre at +0.5); the project's lenses take -0.5.
 """
@@ -242,9 +242,103 @@ def jac_sparsity(layout: RigLayout, data: RigData) -> csr_matrix:
                       np.concatenate(c_idx))), shape=(2 * starts[-1], layout.num_params)).tocsr()
 
 
+def _skew(v: np.ndarray) -> np.ndarray:
+    """(N, 3) -> (N, 3, 3) cross-product matrices ``[v]x``."""
+    out = np.zeros((len(v), 3, 3))
+    out[:, 0, 1], out[:, 0, 2], out[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    out[:, 1, 0], out[:, 2, 0], out[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    return out
+
+
+def _right_jacobian(rotvec: np.ndarray) -> np.ndarray:
+    """(3, 3) right Jacobian of SO(3) at ``rotvec``: ``R(r + d) = R(r) exp([J_r(r) d]x)`` to first
+    order, so a rotation-vector parameter's derivative is the tangent-space one times ``J_r``."""
+    theta = float(np.linalg.norm(rotvec))
+    K = _skew(rotvec[None])[0]
+    if theta < 1e-8:
+        return np.eye(3) - 0.5 * K
+    return (np.eye(3) - (1 - np.cos(theta)) / theta**2 * K + (theta - np.sin(theta)) / theta**3 * K @ K)
+
+
+def _projection_jacobian(lens: CameraModel, Xc: np.ndarray) -> np.ndarray:
+    """(K, 2, 3) d pixel / d camera-frame point, by central differences of the lens model (the
+    lens classes have no analytic derivative; 6 vectorized projections, against one full residual
+    evaluation per column group for scipy's finite differences of the whole problem)."""
+    J = np.empty((len(Xc), 2, 3))
+    step = 1e-6 * np.maximum(np.linalg.norm(Xc, axis=1), 1e-3)
+    for k in range(3):
+        d = np.zeros_like(Xc)
+        d[:, k] = step
+        J[:, :, k] = (lens.project(Xc + d) - lens.project(Xc - d)) / (2 * step[:, None])
+    return J
+
+
+def jacobian(x: np.ndarray, layout: RigLayout, data: RigData, S_held: Similarity) -> csr_matrix:
+    """(2 num_observations, num_params) Jacobian of :func:`residuals`, with the sparsity of
+    :func:`jac_sparsity`: the lens part by central differences (:func:`_projection_jacobian`),
+    the rigid and similarity transforms by the chain rule. Rows of an observation whose point
+    left the lens (residual held at 1e3, a NaN projection) are zero.
+
+    Exo ``Xc = R(r) X + t``: d/dX = R, d/dt = I, d/dr = -R [X]x J_r(r).
+    Device ``X_vio = S^-1(X) = R^T (X - t) / s``, ``Xc = T_cam_vio X_vio``: d X_vio/dX = R^T / s,
+    d/dt = -R^T / s, d/d(log s) = -X_vio, d/dr = [X_vio]x J_r(r); gravity-metric (yaw psi about z,
+    s = 1): d/dpsi = -e_z x X_vio."""
+    X, poses, sims = unpack(layout, x, S_held)
+    starts, cams, off_pts, dof = layout.obs_starts, layout.cameras, layout.off_pts, layout.dof
+    rows, cols, vals = [], [], []
+
+    def emit(first_obs: int, J_pix: np.ndarray, columns: np.ndarray) -> None:
+        """J_pix (K, 2, k) of observations first_obs.. against ``columns`` (K, k)."""
+        n, _, k = J_pix.shape
+        r = 2 * (first_obs + np.arange(n))
+        rows.append(np.repeat(np.c_[r, r + 1], k, axis=1).ravel())
+        cols.append(np.repeat(columns[:, None, :], 2, axis=1).ravel())
+        vals.append(J_pix.ravel())
+
+    def point_cols(point_rows: np.ndarray) -> np.ndarray:
+        return off_pts + 3 * point_rows[:, None] + np.arange(3)
+
+    for i, c in enumerate(cams):
+        o = data.exo[c]
+        R, Xw = poses[c][:3, :3], X[o.point_rows]
+        Xc = Xw @ R.T + poses[c][:3, 3]
+        P = _projection_jacobian(data.exo_lens[c], Xc)
+        d_r = -np.einsum("ij,njk->nik", R, _skew(Xw)) @ _right_jacobian(x[6 * i:6 * i + 3])
+        J = np.concatenate([P @ d_r, P, P @ R], axis=2)  # rotvec, t, point
+        J[~np.isfinite(J).all(axis=(1, 2))] = 0.0
+        emit(starts[i], J, np.c_[np.tile(6 * i + np.arange(6), (len(Xw), 1)), point_cols(o.point_rows)])
+    for j, d in enumerate(layout.devices):
+        o = data.devices[d][1]
+        S = sims[d]
+        X_vio = S.inverse().apply(X[o.point_rows])
+        T = data.T_cam_vio[d][o.frame_rows]
+        Xc = np.einsum("nij,nj->ni", T[:, :3, :3], X_vio) + T[:, :3, 3]
+        P = np.empty((len(Xc), 2, 3))
+        for lens, idx in data.lens_blocks[d]:
+            P[idx] = _projection_jacobian(lens, Xc[idx])
+        PR = P @ T[:, :3, :3]  # d pixel / d X_vio
+        blocks, columns = [PR @ (S.R.T / S.scale)], [point_cols(o.point_rows)]
+        if j > 0:
+            d_t = np.broadcast_to(-S.R.T / S.scale, (len(Xc), 3, 3))
+            if dof == 7:
+                d_a = -X_vio[:, :, None]
+                d_r = _skew(X_vio) @ _right_jacobian(x[layout.off_dev + dof * (j - 1) + 1:][:3])
+                d_dev = np.concatenate([d_a, d_r, d_t], axis=2)
+            else:
+                d_dev = np.concatenate([-np.cross([0.0, 0.0, 1.0], X_vio)[:, :, None], d_t], axis=2)
+            blocks.insert(0, PR @ d_dev)
+            columns.insert(0, np.tile(layout.off_dev + dof * (j - 1) + np.arange(dof), (len(Xc), 1)))
+        J = np.concatenate(blocks, axis=2)
+        J[~np.isfinite(J).all(axis=(1, 2))] = 0.0
+        emit(starts[len(cams) + j], J, np.concatenate(columns, axis=1))
+    return coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(2 * starts[-1], layout.num_params)).tocsr()
+
+
 def bundle_adjust_rig(points: np.ndarray, exo_init: Mapping[str, np.ndarray], exo: Mapping[str, Observations],
                       devices: Mapping[str, tuple], S_init: Mapping[str, Similarity], *, loss_scale_px: float = 1.5,
-                      gate_px: float = 4.0, max_nfev: int = 30, gravity_metric: bool = False) -> RigSolution:
+                      gate_px: float = 4.0, max_nfev: int = 30, gravity_metric: bool = False,
+                      analytic_jacobian: bool = False) -> RigSolution:
     """One robust bundle adjustment of everything (module docstring).
 
     ``points`` (N, 3) and ``exo_init`` (camera -> T_cam_world) in the first device's VIO frame;
@@ -253,7 +347,9 @@ def bundle_adjust_rig(points: np.ndarray, exo_init: Mapping[str, np.ndarray], ex
     projection after a first fit are dropped and the fit repeated. ``gravity_metric``: every VIO
     world is gravity-aligned (z up) and metric, as Aria's are, so a device's S_world_vio is a
     rotation about z plus a translation (4 DoF, scale 1) instead of a free similarity: then every
-    device, not only the first, pins the tilt and scale of the model.
+    device, not only the first, pins the tilt and scale of the model. ``analytic_jacobian``:
+    :func:`jacobian` instead of scipy's finite differences over the sparsity (the same fit to
+    ~1e-8 relative in the Jacobian, fewer lens evaluations; docs/performance.md).
     """
     if not list(devices):
         raise EgoRegistrationError("bundle_adjust_rig: no device (the world comes from VIO)")
@@ -272,7 +368,11 @@ def bundle_adjust_rig(points: np.ndarray, exo_init: Mapping[str, np.ndarray], ex
         def kept_residuals(params, mask=keep):
             return residuals(params, layout, data, S_held)[mask].ravel()
 
-        fit = least_squares(kept_residuals, x, jac_sparsity=sparsity, loss="soft_l1", f_scale=loss_scale_px,
+        if analytic_jacobian:
+            jac_options = {"jac": lambda params, rows=rows2: jacobian(params, layout, data, S_held)[rows]}
+        else:
+            jac_options = {"jac_sparsity": sparsity}
+        fit = least_squares(kept_residuals, x, **jac_options, loss="soft_l1", f_scale=loss_scale_px,
                             x_scale="jac", method="trf", tr_solver="lsmr", max_nfev=max_nfev)
         x = fit.x
         keep = np.linalg.norm(residuals(x, layout, data, S_held), axis=1) < gate_px

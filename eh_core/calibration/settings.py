@@ -98,6 +98,9 @@ class CameraPosesSettings:
     ba_ring_max_nfev: int = 30
     """ba_ring_points: evaluations per round of the second BA (this project: 10 leaves fencing_s02 3
     mm less converged)."""
+    ba_analytic_jacobian: bool = False
+    """rig BA: the chain-rule Jacobian (eh_core.calibration.rig_ba.jacobian) instead of scipy's finite
+    differences (this project; off until its figures are measured on every clip: docs/performance.md)."""
     ba_floor_rounds: int = 4
     """ba_ring_points: most rounds of (find the floor points under the current poses, rig BA) (this
     project: 1 -> 4 rounds, fencing_s02 0.445 -> 0.19 deg, tagging_s01 0.057 -> 0.045 deg;

@@ -308,7 +308,8 @@ def adjust_rig(inputs: Inputs, recon: Reconstruction, device_fits: DeviceFits, c
                                                            uv.reshape(-1, 2), frame_rows.astype(np.int64)))
         S_init[d] = Similarity.identity() if d == first else S_w_sfm @ device_fits.S_vio_sfm[d].inverse()
     solution = bundle_adjust_rig(S_w_sfm.apply(recon.points3D), exo_init, exo_obs, dev_obs, S_init,
-                                 gate_px=config.ego_refine_gate_px, gravity_metric=config.ba_gravity_metric_vio)
+                                 gate_px=config.ego_refine_gate_px, gravity_metric=config.ba_gravity_metric_vio,
+                                 analytic_jacobian=config.ba_analytic_jacobian)
     floor_figures = {}
     if config.ba_ring_points and recon.frame_features is not None:
         solution, floor_figures = floor_point_rounds(
@@ -410,7 +411,7 @@ def _with_floor_points(solution: RigSolution, recon: Reconstruction, exo_obs: di
                                               np.r_[o.frame_rows, np.full(len(rows), frame_row)]))
     refined = bundle_adjust_rig(points, solution.T_cam_world, exo_new, dev_new, solution.S_world_vio,
                                 gate_px=config.ego_refine_gate_px, gravity_metric=config.ba_gravity_metric_vio,
-                                max_nfev=config.ba_ring_max_nfev)
+                                max_nfev=config.ba_ring_max_nfev, analytic_jacobian=config.ba_analytic_jacobian)
     return dataclasses.replace(refined, points=refined.points[:n0]), found.figures
 
 

@@ -241,3 +241,48 @@ def test_merged_exo_observations_are_one_per_camera_and_point(solved):
         assert len(m_rows) < len(rows)  # 2 frames per camera in this clip: the static points repeat
         for k in (0, len(m_rows) // 2, len(m_rows) - 1):
             np.testing.assert_array_equal(m_uv[k], np.median(uv[rows == m_rows[k]], axis=0))
+
+
+@pytest.mark.parametrize("gravity_metric", [False, True])
+def test_rig_ba_jacobian_is_the_derivative_of_the_residuals(gravity_metric):
+    """``rig_ba.jacobian`` (chain rule + the lens by central differences) against scipy's
+    3-point finite differences of ``rig_ba.residuals`` over the whole problem, away from the
+    solution (device 2 off by 0.5 deg tilt and 1 % scale, points by 1 cm): measured agreement
+    ~2e-8 of the largest entry; the bar is 1e-6, well below what would move a fit."""
+    from scipy.optimize._numdiff import approx_derivative
+
+    from eh_core.calibration import rig_ba
+
+    points, exo, exo_obs, devices, S_true = _rig_scene()
+    data = rig_ba.rig_data(exo_obs, devices)
+    layout = rig_ba.rig_layout(data, len(points), gravity_metric)
+    S_init = {"aria01": Similarity.identity(),
+              "aria02": Similarity(1.01, Rotation.from_euler("xz", [0.5, 40], degrees=True).as_matrix(),
+                                   S_true["aria02"].t + 0.02)}
+    x = rig_ba.pack(layout, points + 0.01, exo, S_init)
+    analytic = rig_ba.jacobian(x, layout, data, S_init["aria01"])
+    numeric = approx_derivative(lambda p: rig_ba.residuals(p, layout, data, S_init["aria01"]).ravel(), x,
+                                method="3-point", sparsity=rig_ba.jac_sparsity(layout, data))
+    assert analytic.shape == numeric.shape == (2 * layout.num_observations, layout.num_params)
+    scale = abs(numeric).max()
+    assert abs(analytic - numeric).max() < 1e-6 * scale
+    # the device block is where the similarity's chain rule lives: it must not be empty
+    assert abs(analytic[:, layout.off_dev:layout.off_pts]).max() > 0.1 * scale
+
+
+def test_rig_ba_with_the_analytic_jacobian_lands_where_finite_differences_do():
+    """The same fit by either Jacobian: exo cameras within 0.005 deg / 0.5 mm of each other."""
+    points, exo, exo_obs, devices, S_true = _rig_scene()
+    rng = np.random.default_rng(3)
+    exo_init = {c: T.copy() for c, T in exo.items()}
+    for T in exo_init.values():
+        T[:3, 3] += rng.normal(0, 0.02, 3)
+    S_init = {"aria01": Similarity.identity(),
+              "aria02": Similarity(1.003, S_true["aria02"].R, S_true["aria02"].t + 0.02)}
+    noisy = points + rng.normal(0, 0.01, points.shape)
+    fd = bundle_adjust_rig(noisy, exo_init, exo_obs, devices, S_init)
+    an = bundle_adjust_rig(noisy, exo_init, exo_obs, devices, S_init, analytic_jacobian=True)
+    for c in exo:
+        assert rotation_error_deg(fd.T_cam_world[c][:3, :3], an.T_cam_world[c][:3, :3]) < 0.005, c
+        assert np.linalg.norm(invert_rigid(fd.T_cam_world[c])[:3, 3] - invert_rigid(an.T_cam_world[c])[:3, 3]) < 5e-4, c
+    assert abs(fd.S_world_vio["aria02"].scale - an.S_world_vio["aria02"].scale) < 1e-4

@@ -89,6 +89,8 @@ class CameraPosesConfig(dg.Config):
                                  "eh_core.calibration.floor_points; docs/camera-poses.md: exo 0.24 -> 0.09 deg on fencing_s02)")
     ba_ring_max_nfev: int = Field(_DEFAULTS.ba_ring_max_nfev, description="ba_ring_points: evaluations per round of the second BA "
                                   "(this project: 10 leaves fencing_s02 3 mm less converged)")
+    ba_analytic_jacobian: bool = Field(_DEFAULTS.ba_analytic_jacobian, description="rig BA: the chain-rule Jacobian "
+                                       "instead of finite differences (this project; docs/performance.md)")
     ba_floor_rounds: int = Field(_DEFAULTS.ba_floor_rounds, description="ba_ring_points: most rounds of (find the "
                                  "floor points under the current poses, rig BA); they stop earlier when the exo "
                                  "poses stop moving (this project, docs/camera-poses.md)")
