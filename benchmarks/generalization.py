@@ -142,9 +142,26 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def per_clip_markdown(results: dict[str, dict[str, float]]) -> str:
+    """One row per clip, one column per barred key; a value outside its bar in bold (which clip
+    misses which bar: the distribution table says only that one does)."""
+    keys = [k for k in BARS if any(k in r for r in results.values())]
+
+    def cell(key: str, value: float | None) -> str:
+        if value is None or not math.isfinite(value):
+            return "-"
+        op, bar, _ = BARS[key]
+        ok = value <= bar if op == "<=" else value >= bar
+        return f"{value:.4g}" if ok else f"**{value:.4g}**"
+
+    lines = ["| clip | " + " | ".join(keys) + " |", "|---|" + "---:|" * len(keys)]
+    lines += [f"| {clip} | " + " | ".join(cell(k, r.get(k)) for k in keys) + " |" for clip, r in results.items()]
+    return "\n".join(lines)
+
+
 def run(n: int, frames: int, size: str, work: Path, draw_seed: int = 2026, fresh: bool = False) -> dict:
-    """Synthesize, annotate and evaluate ``n`` drawn clips; print the per-clip specs and the table;
-    write ``work/results.json``. Returns {"specs", "results", "table"}."""
+    """Synthesize, annotate and evaluate ``n`` drawn clips; print the per-clip specs, the table and
+    the barred keys per clip; write ``work/results.json``. Returns {"specs", "results", "table"}."""
     from eh_assets.environment import runtime_environment
 
     specs = draw_specs(n, frames, size, draw_seed)
@@ -164,6 +181,8 @@ def run(n: int, frames: int, size: str, work: Path, draw_seed: int = 2026, fresh
     rows = distribution(results)
     print()
     print(markdown(rows))
+    print()
+    print(per_clip_markdown(results))
     out = {"specs": [dataclasses.asdict(s) for s in specs], "results": results, "table": rows, "environment": env}
     (work / "results.json").write_text(json.dumps(out, indent=1, default=str))
     return out

@@ -7,7 +7,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 
-from generalization import distribution, draw_specs  # noqa: E402
+from generalization import distribution, draw_specs, per_clip_markdown  # noqa: E402
 
 
 def test_specs_cover_the_scenes_and_ranges_and_are_stable():
@@ -26,3 +26,12 @@ def test_distribution_takes_the_worst_on_each_keys_bad_side():
     assert rows["mesh_mpjpe_m"]["worst"] == 0.028 and rows["mesh_mpjpe_m"]["holds"] == "yes"
     assert rows["mpjpe_m"]["n"] == 1 and rows["mpjpe_m"]["of"] == 2 and rows["mpjpe_m"]["bar"] == ""
     assert rows["box_id_accuracy"]["median"] == 0.99
+
+
+def test_per_clip_table_marks_the_clip_that_misses_a_bar():
+    results = {"a": {"box_id_accuracy": 0.995, "mesh_mpjpe_m": 0.02, "mpjpe_m": 0.04},
+               "b": {"box_id_accuracy": 0.985, "mesh_mpjpe_m": math.nan}}
+    lines = per_clip_markdown(results).splitlines()
+    assert lines[0] == "| clip | box_id_accuracy | mesh_mpjpe_m |"  # barred keys only, in BARS order
+    assert lines[2] == "| a | 0.995 | 0.02 |"
+    assert lines[3] == "| b | **0.985** | - |"
