@@ -212,34 +212,45 @@ def residuals(x: np.ndarray, layout: RigLayout, data: RigData, S_held: Similarit
     return np.where(np.isfinite(out), out, 1e3)  # left the lens: large, finite
 
 
+def _column_blocks(layout: RigLayout, data: RigData) -> list[tuple[int, np.ndarray]]:
+    """Per exo camera, then per device: (first observation, (K, k) the parameter columns each of
+    its K observations depends on), in the order the Jacobian's blocks hold them: the camera's 6
+    pose parameters or the device's ``dof`` similarity parameters (none for the held device),
+    then the point's 3."""
+    def point_cols(point_rows: np.ndarray) -> np.ndarray:
+        return layout.off_pts + 3 * point_rows[:, None] + np.arange(3)
+
+    starts, blocks = layout.obs_starts, []
+    for i, c in enumerate(layout.cameras):
+        o = data.exo[c]
+        blocks.append((starts[i], np.c_[np.tile(6 * i + np.arange(6), (len(o.uv), 1)), point_cols(o.point_rows)]))
+    for j, d in enumerate(layout.devices):
+        o = data.devices[d][1]
+        cols = point_cols(o.point_rows)
+        if j > 0:
+            cols = np.c_[np.tile(layout.off_dev + layout.dof * (j - 1) + np.arange(layout.dof), (len(o.uv), 1)), cols]
+        blocks.append((starts[len(layout.cameras) + j], cols))
+    return blocks
+
+
+def _assemble(layout: RigLayout, blocks: list[tuple[int, np.ndarray]], values: list[np.ndarray]) -> csr_matrix:
+    """(2 num_observations, num_params) from :func:`_column_blocks` and per block (K, 2, k)
+    values (row x of an observation, then row y)."""
+    rows, cols = [], []
+    for first_obs, columns in blocks:
+        n, k = columns.shape
+        r = 2 * (first_obs + np.arange(n))
+        rows.append(np.repeat(np.c_[r, r + 1], k, axis=1).ravel())
+        cols.append(np.repeat(columns[:, None, :], 2, axis=1).ravel())
+    return coo_matrix((np.concatenate([v.ravel() for v in values]), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(2 * layout.num_observations, layout.num_params)).tocsr()
+
+
 def jac_sparsity(layout: RigLayout, data: RigData) -> csr_matrix:
     """(2 num_observations, num_params) which parameters each residual row depends on: its
     camera's pose or its device's similarity (none for the held device) and its point."""
-    starts, off_pts, dof = layout.obs_starts, layout.off_pts, layout.dof
-    r_idx, c_idx = [], []
-
-    def block(first_obs: int, count: int, columns: np.ndarray) -> None:
-        """Rows of observations first_obs.. (2 each) depend on ``columns`` (count, k)."""
-        rows = 2 * (first_obs + np.arange(count))
-        for a in (0, 1):
-            r_idx.append(np.repeat(rows + a, columns.shape[1]))
-            c_idx.append(columns.ravel())
-
-    def point_cols(rows_: np.ndarray) -> np.ndarray:
-        return off_pts + 3 * rows_[:, None] + np.arange(3)
-
-    for i, c in enumerate(layout.cameras):
-        n = len(data.exo[c].uv)
-        block(starts[i], n, np.c_[np.tile(6 * i + np.arange(6), (n, 1)), point_cols(data.exo[c].point_rows)])
-    for j, d in enumerate(layout.devices):
-        o = data.devices[d][1]
-        n = len(o.uv)
-        cols = point_cols(o.point_rows)
-        if j > 0:
-            cols = np.c_[np.tile(layout.off_dev + dof * (j - 1) + np.arange(dof), (n, 1)), cols]
-        block(starts[len(layout.cameras) + j], n, cols)
-    return coo_matrix((np.ones(sum(len(r) for r in r_idx), np.int8), (np.concatenate(r_idx),
-                      np.concatenate(c_idx))), shape=(2 * starts[-1], layout.num_params)).tocsr()
+    blocks = _column_blocks(layout, data)
+    return _assemble(layout, blocks, [np.ones((len(c), 2, c.shape[1]), np.int8) for _, c in blocks])
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -284,29 +295,15 @@ def jacobian(x: np.ndarray, layout: RigLayout, data: RigData, S_held: Similarity
     d/dt = -R^T / s, d/d(log s) = -X_vio, d/dr = [X_vio]x J_r(r); gravity-metric (yaw psi about z,
     s = 1): d/dpsi = -e_z x X_vio."""
     X, poses, sims = unpack(layout, x, S_held)
-    starts, cams, off_pts, dof = layout.obs_starts, layout.cameras, layout.off_pts, layout.dof
-    rows, cols, vals = [], [], []
-
-    def emit(first_obs: int, J_pix: np.ndarray, columns: np.ndarray) -> None:
-        """J_pix (K, 2, k) of observations first_obs.. against ``columns`` (K, k)."""
-        n, _, k = J_pix.shape
-        r = 2 * (first_obs + np.arange(n))
-        rows.append(np.repeat(np.c_[r, r + 1], k, axis=1).ravel())
-        cols.append(np.repeat(columns[:, None, :], 2, axis=1).ravel())
-        vals.append(J_pix.ravel())
-
-    def point_cols(point_rows: np.ndarray) -> np.ndarray:
-        return off_pts + 3 * point_rows[:, None] + np.arange(3)
-
+    cams, dof = layout.cameras, layout.dof
+    values = []  # per block of _column_blocks, (K, 2, k) in its column order
     for i, c in enumerate(cams):
         o = data.exo[c]
         R, Xw = poses[c][:3, :3], X[o.point_rows]
         Xc = Xw @ R.T + poses[c][:3, 3]
         P = _projection_jacobian(data.exo_lens[c], Xc)
         d_r = -np.einsum("ij,njk->nik", R, _skew(Xw)) @ _right_jacobian(x[6 * i:6 * i + 3])
-        J = np.concatenate([P @ d_r, P, P @ R], axis=2)  # rotvec, t, point
-        J[~np.isfinite(J).all(axis=(1, 2))] = 0.0
-        emit(starts[i], J, np.c_[np.tile(6 * i + np.arange(6), (len(Xw), 1)), point_cols(o.point_rows)])
+        values.append(np.concatenate([P @ d_r, P, P @ R], axis=2))  # rotvec, t, point
     for j, d in enumerate(layout.devices):
         o = data.devices[d][1]
         S = sims[d]
@@ -317,22 +314,21 @@ def jacobian(x: np.ndarray, layout: RigLayout, data: RigData, S_held: Similarity
         for lens, idx in data.lens_blocks[d]:
             P[idx] = _projection_jacobian(lens, Xc[idx])
         PR = P @ T[:, :3, :3]  # d pixel / d X_vio
-        blocks, columns = [PR @ (S.R.T / S.scale)], [point_cols(o.point_rows)]
-        if j > 0:
-            d_t = np.broadcast_to(-S.R.T / S.scale, (len(Xc), 3, 3))
-            if dof == 7:
-                d_a = -X_vio[:, :, None]
-                d_r = _skew(X_vio) @ _right_jacobian(x[layout.off_dev + dof * (j - 1) + 1:][:3])
-                d_dev = np.concatenate([d_a, d_r, d_t], axis=2)
-            else:
-                d_dev = np.concatenate([-np.cross([0.0, 0.0, 1.0], X_vio)[:, :, None], d_t], axis=2)
-            blocks.insert(0, PR @ d_dev)
-            columns.insert(0, np.tile(layout.off_dev + dof * (j - 1) + np.arange(dof), (len(Xc), 1)))
-        J = np.concatenate(blocks, axis=2)
+        J_point = PR @ (S.R.T / S.scale)
+        if j == 0:  # the held device: its similarity is no parameter
+            values.append(J_point)
+            continue
+        first = layout.off_dev + dof * (j - 1)
+        d_t = np.broadcast_to(-S.R.T / S.scale, (len(Xc), 3, 3))
+        if dof == 7:  # log scale, rotation vector, translation
+            d_dev = np.concatenate([-X_vio[:, :, None], _skew(X_vio) @ _right_jacobian(x[first + 1:first + 4]), d_t],
+                                   axis=2)
+        else:  # yaw, translation
+            d_dev = np.concatenate([-np.cross([0.0, 0.0, 1.0], X_vio)[:, :, None], d_t], axis=2)
+        values.append(np.concatenate([PR @ d_dev, J_point], axis=2))
+    for J in values:  # a point that left the lens: residual held constant, so zero rows
         J[~np.isfinite(J).all(axis=(1, 2))] = 0.0
-        emit(starts[len(cams) + j], J, np.concatenate(columns, axis=1))
-    return coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                      shape=(2 * starts[-1], layout.num_params)).tocsr()
+    return _assemble(layout, _column_blocks(layout, data), values)
 
 
 def bundle_adjust_rig(points: np.ndarray, exo_init: Mapping[str, np.ndarray], exo: Mapping[str, Observations],
