@@ -18,9 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from eh_assets.defs.io_manager import read_product
-from eh_core.boxes import Boxes2D, match_boxes
-from eh_core.capture.groundtruth import GTBoxes2D, read_product_file
-from eh_core.evaluation.boxes import MATCH_MIN_IOU
+from eh_core.boxes import Boxes2D
+from eh_core.evaluation.boxes import ground_truth_boxes, matched_pairs
 
 
 def box_iou(a: np.ndarray, b: np.ndarray) -> float:
@@ -32,24 +31,21 @@ def box_iou(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def wrong_pairs(boxes: Boxes2D, clip: Path) -> tuple[int, list[tuple]]:
-    """(pairs, [(view, frame, gt person, estimated person, IoU, overlap with another gt box, refined)])."""
-    gt = read_product_file(clip / "gt" / "boxes2d.parquet", GTBoxes2D)
-    est = boxes.select(np.asarray(boxes.visible, bool))
-    truth = gt.box_visible.astype(np.float64).reshape(-1, 4)
-    ok = np.all(np.isfinite(truth), axis=1)
-    pairs, wrong = 0, []
-    for view, frame in sorted(set(zip(gt.view[ok].tolist(), gt.frame[ok].tolist()))):
-        gi = np.flatnonzero(ok & (gt.view == view) & (gt.frame == frame))
-        ei = np.flatnonzero((est.view == view) & (est.frame == frame))
-        a, b, ious = match_boxes(truth[gi], est.boxes[ei], MATCH_MIN_IOU)
-        pairs += len(a)
-        for k in range(len(a)):
-            g, e = gi[a[k]], ei[b[k]]
-            if gt.person_id[g] != est.person[e]:
-                overlap = max((box_iou(truth[g], truth[o]) for o in gi if o != g), default=0.0)
-                wrong.append((view, int(frame), int(gt.person_id[g]), int(est.person[e]), float(ious[k]),
-                              overlap, bool(est.matched[e])))
-    return pairs, wrong
+    """(pairs, [(view, frame, gt person, estimated person, IoU, overlap with another gt box, refined)])
+    of the evaluation's own matching (``eh_core.evaluation.boxes.matched_pairs``)."""
+    truth = ground_truth_boxes(clip)
+    t_view, t_frame, t_person = (np.asarray(a) for a in truth[:3])
+    t_box = np.asarray(truth[3], dtype=np.float64).reshape(-1, 4)
+    est, gt_rows, est_rows, ious = matched_pairs(boxes, truth)
+    wrong = []
+    for g, e, iou in zip(gt_rows, est_rows, ious):
+        if t_person[g] == est.person[e]:
+            continue
+        same_image = np.flatnonzero((t_view == t_view[g]) & (t_frame == t_frame[g]) & np.all(np.isfinite(t_box), axis=1))
+        overlap = max((box_iou(t_box[g], t_box[o]) for o in same_image if o != g), default=0.0)
+        wrong.append((str(t_view[g]), int(t_frame[g]), int(t_person[g]), int(est.person[e]), float(iou), overlap,
+                      bool(est.matched[e])))
+    return len(gt_rows), sorted(wrong)  # by view, then frame
 
 
 def main() -> None:
