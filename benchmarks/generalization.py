@@ -107,6 +107,12 @@ def evaluate(clips_root: Path, names: list[str], storage: Path) -> dict[str, dic
             for key, folder in find_clips(clips_root, names).items()}
 
 
+def within_bar(key: str, value: float) -> bool:
+    """Whether ``value`` of a barred key holds its bar (``BARS``)."""
+    op, bar, _ = BARS[key]
+    return value <= bar if op == "<=" else value >= bar
+
+
 def _bad_side(key: str) -> str:
     if key in BARS:
         return BARS[key][0]
@@ -128,8 +134,7 @@ def distribution(results: dict[str, dict[str, float]]) -> list[dict]:
         else:
             worst = p90 = median = math.nan
         bar = BARS.get(key)
-        holds = "" if bar is None else ("yes" if finite.size == values.size and (
-            worst <= bar[1] if op == "<=" else worst >= bar[1]) else "NO")
+        holds = "" if bar is None else ("yes" if finite.size == values.size and within_bar(key, worst) else "NO")
         rows.append(dict(key=key, n=int(finite.size), of=int(values.size), median=median, p90=p90, worst=worst,
                          bar="" if bar is None else f"{bar[0]} {bar[1]:g}", holds=holds))
     return rows
@@ -150,9 +155,7 @@ def per_clip_markdown(results: dict[str, dict[str, float]]) -> str:
     def cell(key: str, value: float | None) -> str:
         if value is None or not math.isfinite(value):
             return "-"
-        op, bar, _ = BARS[key]
-        ok = value <= bar if op == "<=" else value >= bar
-        return f"{value:.4g}" if ok else f"**{value:.4g}**"
+        return f"{value:.4g}" if within_bar(key, value) else f"**{value:.4g}**"
 
     lines = ["| clip | " + " | ".join(keys) + " |", "|---|" + "---:|" * len(keys)]
     lines += [f"| {clip} | " + " | ".join(cell(k, r.get(k)) for k in keys) + " |" for clip, r in results.items()]
