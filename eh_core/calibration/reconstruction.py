@@ -49,6 +49,23 @@ def evenly(frames: np.ndarray, count: int) -> np.ndarray:
     return frames[np.unique(np.round(np.linspace(0, len(frames) - 1, count)).astype(int))]
 
 
+def calibration_rows(frames: np.ndarray, budget: int, offsets) -> np.ndarray:
+    """Rows of ``frames`` (T,) that calibrate a device: all when ``budget`` is 0 or covers them;
+    else ``budget // (1 + len(offsets))`` anchor frames spread evenly over the clip, each with the
+    frames ``offsets`` after it, so the floor points' frame pairs (``FloorPointsSettings.frame_offsets``)
+    exist among the chosen frames. Returns (K,) ascending row indices, K <= ``budget``."""
+    frames = np.asarray(frames, dtype=np.int64)
+    if budget <= 0 or len(frames) <= budget:
+        return np.arange(len(frames))
+    offsets = sorted({int(o) for o in offsets if int(o) > 0})
+    row_of = {int(f): i for i, f in enumerate(frames)}
+    reach = max(offsets, default=0)
+    starts = frames[frames <= frames[-1] - reach] if reach < frames[-1] - frames[0] else frames[:1]
+    anchors = evenly(starts, max(budget // (1 + len(offsets)), 1))
+    rows = {row_of[int(a) + o] for a in anchors for o in [0, *offsets] if int(a) + o in row_of}
+    return np.array(sorted(rows), dtype=np.int64)
+
+
 def sfm_inputs(root: Path, manifest: ClipManifest, ego: dict, config: CameraPosesSettings, with_ego: bool = True):
     """Image files and known lenses for SfM: exo frames (one COLMAP camera per exo camera,
     ``intrinsics.json`` held fixed) and, unless the RGB frames are localized instead

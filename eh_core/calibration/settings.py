@@ -69,6 +69,13 @@ class CameraPosesSettings:
     """per-coordinate MSE gate (m^2, SfM mapped onto VIO), official EgoHumans code."""
     min_registered_frames: int = 10
     """fewest registered RGB frames per device (this project)."""
+    calibration_max_frames_per_device: int = 60
+    """localized: RGB frames per device that calibrate (SIFT, PnP, the device alignment, the rig
+    BA's observations, the floor points): anchors spread evenly over the clip, each with the frames
+    the floor points pair it with (``FloorPointsSettings.frame_offsets``); every frame's pose still
+    comes from its VIO through the device's similarity. Makes camera_poses' cost flat in frames
+    (this project, issue 15: a 60-frame clip uses every frame, so its figures are unchanged;
+    docs/performance.md). 0: every frame."""
     localize_ego: bool = True
     """sfm: localize every RGB frame by PnP against the exo model instead of mapping it (this
     project: 256 px fisheye frames fail incremental mapping)."""
@@ -156,6 +163,9 @@ def check_settings(config: CameraPosesSettings) -> None:
     for name in ("exo_frames_per_camera", "ego_frame_step", "ego_max_frames_per_device"):
         if getattr(config, name) < 1:
             raise CameraPosesError(f"CameraPosesSettings.{name} must be >= 1, got {getattr(config, name)}")
+    if config.calibration_max_frames_per_device < 0:
+        raise CameraPosesError("CameraPosesSettings.calibration_max_frames_per_device must be >= 0 (0: every "
+                               f"frame), got {config.calibration_max_frames_per_device}")
     if not 0.0 <= config.ground_max_below_fraction <= 1.0:
         raise CameraPosesError("CameraPosesSettings.ground_max_below_fraction must be in [0, 1], got "
                                f"{config.ground_max_below_fraction}")

@@ -27,6 +27,7 @@ from eh_core.calibration.ground_plane import (
 )
 from eh_core.calibration.reconstruction import (
     Reconstruction,
+    calibration_rows,
     ego_frames,
     frame_name,
     read_workplace,
@@ -99,7 +100,8 @@ class Inputs:
 
     ego      device -> EgoDevice;  source: ``sfm`` or ``colmap_workplace``;  localize: RGB frames
     are localized against the exo model;  images / cameras: SfM's inputs (``sfm_inputs``);
-    ego_images: device -> RGB frames given to SfM
+    ego_images: device -> RGB frames given to SfM;  ego_calib: device -> EgoDevice at the frames
+    that calibrate it (``calibration_rows``; ``ego`` itself unless localized)
     """
 
     manifest: ClipManifest
@@ -111,6 +113,7 @@ class Inputs:
     images: dict
     cameras: dict
     ego_images: dict
+    ego_calib: dict
 
 
 @dataclasses.dataclass(frozen=True)
@@ -177,7 +180,12 @@ def read_inputs(manifest: ClipManifest, config: CameraPosesSettings) -> Inputs:
         source = "colmap_workplace" if (manifest.has_colmap or config.colmap_workplace_dir) else "sfm"
     localize = source == "sfm" and config.localize_ego
     images, cameras, ego_images = sfm_inputs(root, manifest, ego, config, with_ego=not localize or config.ego_in_sfm)
-    return Inputs(manifest, root, devices, ego, source, localize, images, cameras, ego_images)
+    # Localized, a device's similarity is fitted on a fixed budget of its frames (cost flat in
+    # frames: issue 15); every frame's pose still comes from its VIO through that similarity.
+    ego_calib = ({d: t.subset(calibration_rows(t.frames, config.calibration_max_frames_per_device,
+                                               FloorPointsSettings().frame_offsets)) for d, t in ego.items()}
+                 if localize else ego)
+    return Inputs(manifest, root, devices, ego, source, localize, images, cameras, ego_images, ego_calib)
 
 
 def reconstruct_clip(inputs: Inputs, config: CameraPosesSettings, lap=lambda stage: None) -> Reconstruction:
@@ -193,7 +201,8 @@ def reconstruct_clip(inputs: Inputs, config: CameraPosesSettings, lap=lambda sta
                                                       if image_group(n) == f"{d}/rgb") if f in frames)
     else:
         recon = reconstruct(inputs.images, inputs.cameras, config,
-                            ego_frames(inputs.root, inputs.manifest, inputs.ego) if inputs.localize else None, lap)
+                            ego_frames(inputs.root, inputs.manifest, inputs.ego_calib) if inputs.localize else None,
+                            lap)
     missing_exo = _missing_exo(inputs, recon)
     if missing_exo and config.require_all_exo:
         raise SfmError(
@@ -236,7 +245,7 @@ def align_devices(inputs: Inputs, recon: Reconstruction, config: CameraPosesSett
     """Stage "align devices": each device's SfM model -> VIO similarity. Localized: from the 2D-3D
     matches of all its frames; else RANSAC on the SfM and VIO centres of its registered frames
     (SfM onto VIO keeps the RANSAC gate metric: docs/camera-poses.md)."""
-    ego, ego_images = inputs.ego, inputs.ego_images
+    ego, ego_images = inputs.ego_calib, inputs.ego_images
     S_vio_sfm, inliers, registered_ego, ego_fit, fits = {}, {}, {}, {}, {}
     for d in inputs.devices:
         if recon.localizations is not None:
@@ -278,8 +287,8 @@ def _align_localized(device: str, track: EgoDevice, recon: Reconstruction, confi
 def adjust_rig(inputs: Inputs, recon: Reconstruction, device_fits: DeviceFits, config: CameraPosesSettings):
     """Stage "rig BA": ``bundle_adjust_rig`` on a localized reconstruction, then again with the
     floor points (``ba_ring_points``); returns (recon in the first device's VIO frame, S_vio_sfm
-    with that frame as "sfm", figures)."""
-    devices, ego = inputs.devices, inputs.ego
+    with that frame as "sfm", figures). The devices' frames are those that calibrate them."""
+    devices, ego = inputs.devices, inputs.ego_calib
     first = devices[0]
     S_w_sfm = device_fits.S_vio_sfm[first]
     exo_obs, exo_init = {}, {}

@@ -34,6 +34,12 @@ class EgoDevice:
     T_vio_cam: dict
     lenses: dict  # stream -> list of ColmapLens (params padded to 16), one per frame
 
+    def subset(self, rows) -> "EgoDevice":
+        """The same device at the frames of ``rows`` (indices into ``frames``, ascending)."""
+        rows = np.asarray(rows, dtype=np.int64)
+        return EgoDevice(self.device, self.frames[rows], {s: T[rows] for s, T in self.T_vio_cam.items()},
+                         {s: [lenses[i] for i in rows] for s, lenses in self.lenses.items()})
+
 
 def view_row(manifest: ClipManifest, view: str) -> int:
     """Row of ``view`` in the manifest's per-view columns."""

@@ -68,6 +68,11 @@ class CameraPosesConfig(dg.Config):
     ransac_inlier_mse: float = Field(_DEFAULTS.ransac_inlier_mse, description="per-coordinate MSE gate (m^2, SfM mapped onto VIO), "
                                      "official EgoHumans code")
     min_registered_frames: int = Field(_DEFAULTS.min_registered_frames, description="fewest registered RGB frames per device (this project)")
+    calibration_max_frames_per_device: int = Field(
+        _DEFAULTS.calibration_max_frames_per_device,
+        description="localized: RGB frames per device that calibrate (SIFT, PnP, device alignment, rig BA, floor "
+                    "points): anchors spread over the clip with their floor-point pair frames; every frame's pose "
+                    "still comes from its VIO (this project, issue 15: cost flat in frames; 0: every frame)")
     localize_ego: bool = Field(_DEFAULTS.localize_ego, description="sfm: localize every RGB frame by PnP against the exo model "
                                "instead of mapping it (this project: 256 px fisheye frames fail incremental mapping)")
     ego_in_sfm: bool = Field(_DEFAULTS.ego_in_sfm, description="sfm: also give every ego_frame_step-th RGB frame to incremental "
