@@ -251,13 +251,17 @@ def find_in_exo(points: np.ndarray, descriptors: Sequence[np.ndarray], exo: Sequ
 
 
 def floor_points(rgb: Sequence[PosedImage], exo: Sequence[PosedImage],
-                 config: FloorPointsSettings = FloorPointsSettings()) -> FloorPoints:
+                 config: FloorPointsSettings = FloorPointsSettings(), pairs: list | None = None) -> FloorPoints:
     """Points triangulated from ``rgb`` frames (posed, e.g. by the rig BA) below the wearers'
     heads, with their observations in the RGB frames and in the ``exo`` images (module docstring).
-    Only points found in at least one exo image are returned (the others do not constrain them)."""
+    Only points found in at least one exo image are returned (the others do not constrain them).
+
+    ``pairs``: ``match_frame_pairs(rgb, config.frame_offsets, config.ratio)`` when the caller has
+    it already (it reads the descriptors only, so it does not change when the poses do)."""
     lenses = [im.lens.camera() for im in rgb]
     rays = [_rays_world(im, lens, np.arange(len(im.keypoints))) for im, lens in zip(rgb, lenses)]
-    pairs = match_frame_pairs(rgb, config.frame_offsets, config.ratio)
+    if pairs is None:
+        pairs = match_frame_pairs(rgb, config.frame_offsets, config.ratio)
     edges = []
     for i, j, p in pairs:
         keep = _verify_pair(rgb[i], rgb[j], lenses[i], lenses[j], rays[i], rays[j], p, config)

@@ -17,7 +17,7 @@ import numpy as np
 
 from eh_core.calibration.alignment import AlignmentError, Similarity, align_device
 from eh_core.calibration.device_alignment import refine_device_alignment
-from eh_core.calibration.floor_points import FloorPointsSettings, PosedImage, floor_points
+from eh_core.calibration.floor_points import FloorPointsSettings, PosedImage, floor_points, match_frame_pairs
 from eh_core.calibration.ground_plane import (
     GroundPlane,
     HeadHeightCheck,
@@ -321,9 +321,10 @@ def adjust_rig(inputs: Inputs, recon: Reconstruction, device_fits: DeviceFits, c
                                  analytic_jacobian=config.ba_analytic_jacobian)
     floor_figures = {}
     if config.ba_ring_points and recon.frame_features is not None:
+        frame_pairs: dict = {}  # the RGB frames' matches, found in the first round, the same in every round
         solution, floor_figures = floor_point_rounds(
             solution, lambda current, gate: _with_floor_points(current, recon, exo_obs, dev_obs, devices, ego, config,
-                                                               gate),
+                                                               gate, frame_pairs),
             config)
     T_cam_world = {n: solution.T_cam_world[image_group(n)] for n in recon.T_cam_world
                    if image_group(n) in solution.T_cam_world}
@@ -377,10 +378,13 @@ def floor_point_rounds(solution: RigSolution, one_round, config: CameraPosesSett
 
 
 def _with_floor_points(solution: RigSolution, recon: Reconstruction, exo_obs: dict, dev_obs: dict, devices,
-                       ego: dict, config: CameraPosesSettings, gate_px: float) -> tuple[RigSolution, dict]:
+                       ego: dict, config: CameraPosesSettings, gate_px: float,
+                       frame_pairs: dict | None = None) -> tuple[RigSolution, dict]:
     """A rig BA from ``solution`` with the points of ``floor_points`` added (their exo and RGB
     observations; exo search radius ``gate_px``); returns (solution, figures). The added points are
-    not returned with the model's (the ground plane is fitted to the SfM points, as without them)."""
+    not returned with the model's (the ground plane is fitted to the SfM points, as without them).
+    ``frame_pairs``: a dict kept between rounds, where the RGB frames' descriptor matches
+    (``match_frame_pairs``: a third of a round's time on a 600-frame, 4-wearer clip) are found once."""
     rgb, rgb_key = [], []
     for d in devices:
         track = ego[d]
@@ -402,7 +406,11 @@ def _with_floor_points(solution: RigSolution, recon: Reconstruction, exo_obs: di
             feats = recon.frame_features[name]
             exo_images.append(PosedImage(name, solution.T_cam_world[cam], exo_obs[cam].lens, feats.keypoints,
                                          feats.descriptors))
-    found = floor_points(rgb, exo_images, FloorPointsSettings(exo_gate_px=gate_px, exo_ratio_radius_px=config.ba_floor_ratio_radius_px))
+    settings = FloorPointsSettings(exo_gate_px=gate_px, exo_ratio_radius_px=config.ba_floor_ratio_radius_px)
+    frame_pairs = {} if frame_pairs is None else frame_pairs
+    if "pairs" not in frame_pairs:
+        frame_pairs["pairs"] = match_frame_pairs(rgb, settings.frame_offsets, settings.ratio)
+    found = floor_points(rgb, exo_images, settings, pairs=frame_pairs["pairs"])
     if not len(found.points):
         return solution, found.figures
     n0 = len(solution.points)

@@ -7,7 +7,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from eh_core.calibration.alignment import Similarity, rotation_error_deg
-from eh_core.calibration.floor_points import FloorPointsSettings, PosedImage, floor_points
+from eh_core.calibration.floor_points import FloorPointsSettings, PosedImage, floor_points, match_frame_pairs
 from eh_core.calibration.rig_ba import Observations, bundle_adjust_rig
 from eh_core.cameras.colmap_lens import ColmapLens
 from eh_core.cameras.posed import PosedCamera
@@ -90,6 +90,23 @@ def test_floor_points_are_triangulated_and_found_in_the_exo_images():
         # 95% (not all) within 1.5 px (~5 keypoint sigmas).
         assert np.mean(np.linalg.norm(uv - truth, axis=1) < 1.5) > 0.95, e
     assert sum(len(r) for r, _ in found.exo.values()) > 150, found.figures
+
+
+def test_frame_matches_given_once_serve_later_poses():
+    """The rounds find the RGB frames' matches once (descriptors only) and pass them in: under
+    other poses the result equals a call that matches again, and wrong matches are not ignored."""
+    _, _, _, exo, rgb, _, _ = _scene()
+    config = FloorPointsSettings()
+    pairs = match_frame_pairs(rgb, config.frame_offsets, config.ratio)
+    shift = np.eye(4)
+    shift[:3, 3] = [0.002, -0.001, 0.001]  # every frame 2 mm off: another round's poses
+    moved = [PosedImage(im.name, im.T_cam_world @ shift, im.lens, im.keypoints, im.descriptors, im.time) for im in rgb]
+    fresh, given = floor_points(moved, exo, config), floor_points(moved, exo, config, pairs=pairs)
+    assert fresh.figures == given.figures and fresh.figures["points"] > 100
+    assert np.array_equal(fresh.points, given.points)
+    assert fresh.exo.keys() == given.exo.keys()
+    assert all(np.array_equal(fresh.exo[e][0], given.exo[e][0]) for e in fresh.exo)
+    assert floor_points(moved, exo, config, pairs=[]).figures["points"] == 0  # the given matches are used
 
 
 def test_floor_points_pin_an_exo_camera_the_model_points_cannot():
