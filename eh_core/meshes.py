@@ -9,6 +9,8 @@ the body model the product names.
 from __future__ import annotations
 
 import dataclasses
+import os
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from contextlib import contextmanager
 
 import numpy as np
@@ -119,7 +121,7 @@ def _torch_threads_for(body: BodyModel):
 
 
 def fit_meshes(poses: Poses3DRefined, body: BodyModel, fps: float, config: FitSettings | None = None,
-               filled_joint_weight: float = 0.0) -> tuple[Meshes, dict[int, SkippedTrack]]:
+               filled_joint_weight: float = 0.0, workers: int | None = None) -> tuple[Meshes, dict[int, SkippedTrack]]:
     """Fits ``body`` to every person track of ``poses`` (``fit_track``, one call per person).
 
     The keypoint targets are the refined joints the triangulation observed (``poses.observed``)
@@ -127,25 +129,46 @@ def fit_meshes(poses: Poses3DRefined, body: BodyModel, fps: float, config: FitSe
     they are interpolations, and counting them would let a barely-seen track pass the
     ``min_valid_frames`` rule). Returns the product and {person: SkippedTrack} for the tracks
     with too few valid frames (also recorded in ``Meshes.skipped``).
+
+    ``workers`` tracks are fitted at once (default: one per CPU core this process may use, at
+    most one per track), each on one torch thread: the tracks are independent, so the product is
+    the same for any ``workers`` (``tests/core/test_meshes.py``).
     """
     cfg = config or FitSettings()
     if not 0.0 <= filled_joint_weight <= 1.0:
         raise ValueError(f"filled_joint_weight must be in [0, 1], got {filled_joint_weight}")
+    if workers is not None and workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    targets: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+    for person in sorted(int(p) for p in np.unique(poses.person)):
+        rows = np.flatnonzero(poses.person == person)
+        rows = rows[np.argsort(poses.frame[rows])]
+        joints = poses.joints[rows]
+        finite = np.isfinite(joints).all(-1)
+        confidence = np.where(poses.observed[rows], 1.0, filled_joint_weight) * finite
+        targets[person] = (poses.frame[rows], joints, confidence)
+    workers = max(1, min(workers or _usable_cores(), len(targets)))
     fits: dict[int, tuple[np.ndarray, MeshFit]] = {}
     skipped: dict[int, SkippedTrack] = {}
-    with _torch_threads_for(body):
-        for person in track(sorted(int(p) for p in np.unique(poses.person)), "mesh fitting (persons)"):
-            rows = np.flatnonzero(poses.person == person)
-            rows = rows[np.argsort(poses.frame[rows])]
-            joints = poses.joints[rows]
-            finite = np.isfinite(joints).all(-1)
-            confidence = np.where(poses.observed[rows], 1.0, filled_joint_weight) * finite
-            out = fit_track(body, joints, fps=fps, confidence=confidence, config=cfg)
+    # Threads, not processes: the fit is torch ops, which release the GIL, and the body model is
+    # shared read-only (a process per track would load it again: seconds and hundreds of MB).
+    with _torch_threads_for(body), ThreadPoolExecutor(max_workers=workers, thread_name_prefix="mesh-fit") as pool:
+        futures = {pool.submit(fit_track, body, joints, fps=fps, confidence=confidence, config=cfg): person
+                   for person, (_, joints, confidence) in targets.items()}
+        for future in track(as_completed(futures), "mesh fitting (persons)", total=len(futures)):
+            person = futures[future]
+            out = future.result()
             if isinstance(out, SkippedTrack):
                 skipped[person] = out
             else:
-                fits[person] = (poses.frame[rows], out)
+                fits[person] = (targets[person][0], out)
+    skipped = dict(sorted(skipped.items()))
     return _assemble(fits, skipped, body, fps, cfg), skipped
+
+
+def _usable_cores() -> int:
+    """CPU cores this process may run on (its affinity, which a container or ``taskset`` narrows)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
 def _assemble(fits: dict[int, tuple[np.ndarray, MeshFit]], skipped: dict[int, SkippedTrack], body: BodyModel,

@@ -209,3 +209,25 @@ def test_draw_meshes_fills_each_body_in_its_colour(anny):
             assert image[v, u].any() and np.argmax(image[v, u]) == np.argmax(colour), (person, image[v, u])
             checked += 1
     assert checked >= 2  # cam01 sees all three people at frame 31 (the thumbnail)
+
+
+def test_tracks_fitted_at_once_give_the_same_product(anny):
+    """Three tracks on three threads against one at a time: every column bit-identical (each track
+    is its own fit on one torch thread), skipped tracks included."""
+    poses = refined_from_gt(CLIP, np.arange(21, 33), [0, 1, 2])
+    observed = poses.observed.copy()
+    observed[poses.person == 1] = False  # person 1: no observed joint, skipped
+    poses = dataclasses.replace(poses, observed=observed)
+    cfg = FitSettings(iters_global=3, iters_shape=3, iters_pose=5)
+    serial, skipped_serial = fit_meshes(poses, anny, FPS, cfg, workers=1)
+    threaded, skipped_threaded = fit_meshes(poses, anny, FPS, cfg, workers=3)
+    assert list(skipped_serial) == list(skipped_threaded) == [1]
+    assert serial.persons() == threaded.persons() == [0, 2]
+    for field in dataclasses.fields(Meshes):
+        a, b = getattr(serial, field.name), getattr(threaded, field.name)
+        if isinstance(a, np.ndarray):
+            assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), field.name
+        else:
+            assert a == b, field.name
+    with pytest.raises(ValueError, match="workers must be >= 1"):
+        fit_meshes(poses, anny, FPS, cfg, workers=0)
