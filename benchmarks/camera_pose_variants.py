@@ -59,12 +59,13 @@ def main() -> None:
     parser.add_argument("settings", nargs="?", default="{}", help="JSON overrides of CameraPosesSettings")
     args = parser.parse_args()
     overrides = json.loads(args.settings)
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     poses, report = solve_camera_poses_with_report(args.clip, dataclasses.replace(CameraPosesSettings(), **overrides))
-    seconds = time.perf_counter() - start
+    seconds, cpu_seconds = time.perf_counter() - start, time.process_time() - cpu_start
     figures = evaluate_camera_poses(poses, args.clip)
     floor = {k: v for k, v in report.bundle_adjustment.items() if k.startswith("ring_")}
     print(json.dumps({"clip": args.clip, "settings": overrides, "seconds": round(seconds, 1),
+                      "cpu_seconds": round(cpu_seconds, 1),
                       **{k: round(float(v), 5) for k, v in figures.items()},
                       "device_scale": {d: round(s, 5) for d, s in report.device_scale.items()},
                       "floor_rounds": floor}, default=str))

@@ -6,8 +6,10 @@
 
 One axis at a time around a base clip (tagging, seed 1, 60 frames, 6 exo, 3 people, ``sample``):
 frames 60 / 150 / 300 / 600; exo cameras 6 / 10 / 15; people 2 / 3 / 4; size ``sample`` /
-``bench``; plus the ``full`` preset (the release's image sizes) on a 20-frame clip, to cost the
-image-bound stages. Clips are synthesized once (``eh synth``) into ``build/pipeline_scale/clips/``;
+``bench``; plus the ``full`` preset (the release's image sizes) on a 10-frame clip beside its
+``sample`` twin, to cost the image-bound stages (there also ``boxes_2d`` and ``poses_2d`` with the
+shipped BlazePose); plus ``--axis goal``, issue 15's clip (600 frames, 15 exo, 4 people, ``bench``)
+measured whole against its bars (10 minutes of wall time, 8 GB). Clips are synthesized once (``eh synth``) into ``build/pipeline_scale/clips/``;
 each point is annotated (every annotation asset, through ``meshes``) in a fresh process on a fresh
 ephemeral Dagster instance, and its figures are cached in ``build/pipeline_scale/results/`` (``--fresh``
 redoes them). Per asset: wall time, CPU time (the process's, so the figure that does not depend on
@@ -62,6 +64,11 @@ class Point:
 
 
 BASE = Point()
+# The release sequence extrapolated to (docs/performance.md): 3 minutes at 20 fps, 15 exo, 4 people, full size.
+RELEASE = Point(frames=3600, exo=15, people=4, size="full")
+# issue 15's goal: 30 s at 20 fps, 15 exo, 4 people, bench size, under 10 minutes on 2 cores, under 8 GB
+GOAL = Point(frames=600, exo=15, people=4, size="bench")
+GOAL_WALL_S, GOAL_PEAK_MB = 600.0, 8192.0
 AXES: dict[str, list[Point]] = {
     "frames": [dataclasses.replace(BASE, frames=t) for t in (60, 150, 300, 600)],
     "exo": [dataclasses.replace(BASE, exo=e) for e in (6, 10, 15)],
@@ -70,6 +77,7 @@ AXES: dict[str, list[Point]] = {
     "full": [dataclasses.replace(BASE, frames=10, people=2, size="full"), dataclasses.replace(BASE, frames=10, people=2)],
     # the full point's sample twin and the 2-person point: frames 10 -> 60 at 2 people
     "frames_p2": [dataclasses.replace(BASE, frames=t, people=2) for t in (10, 60)],
+    "goal": [GOAL],  # measured whole: the verdict against GOAL_WALL_S and GOAL_PEAK_MB
 }
 # the smallest clips SfM still solves (``tiny`` images give it too few matches)
 QUICK_BASE = Point(frames=12, exo=4, people=2, size="sample")
@@ -78,7 +86,7 @@ QUICK_AXES: dict[str, list[Point]] = {
     "exo": [dataclasses.replace(QUICK_BASE, exo=e) for e in (4, 6)],
 }
 AXIS_VALUE = {"frames": "frames", "exo": "exo", "people": "people", "size": "size", "full": "size",
-              "frames_p2": "frames"}
+              "frames_p2": "frames", "goal": "size"}
 GROWTH = ("frames", "exo", "people")  # the axes with a growth exponent
 
 
@@ -134,9 +142,37 @@ def measure(point: Point, work: Path, only: tuple[str, ...] = ("meshes",)) -> di
     finally:
         LOGGER.removeHandler(handler)
     failed = [f"{o.asset}: {o.error}" for o in outcomes if o.status == "failed" and ":" not in o.asset]
-    return {"point": dataclasses.asdict(point), "name": point.name, "synth_s": synth_s,
-            "wall_s": time.perf_counter() - wall0, "cpu_s": time.process_time() - cpu0,
-            "assets": {r["asset"]: r for r in handler.rows}, "failed": failed, "clip_dir": str(clip_dir)}
+    result = {"point": dataclasses.asdict(point), "name": point.name, "synth_s": synth_s,
+              "wall_s": time.perf_counter() - wall0, "cpu_s": time.process_time() - cpu0,
+              "assets": {r["asset"]: r for r in handler.rows}, "failed": failed, "clip_dir": str(clip_dir)}
+    if point in AXES["full"] and not failed:
+        result["shipped"] = measure_shipped(clips_root, key, storage)
+    return result
+
+
+def measure_shipped(clips_root: Path, key: str, storage: Path) -> dict:
+    """``boxes_2d`` and ``poses_2d`` again with the shipped estimators (BlazePose: ``eh annotate
+    --estimators blazepose --reuse``), the upstream products copied from ``storage``: what detection
+    and 2D pose cost per image at the point's image size. {asset: end-line figures, plus
+    ``images``: the views x frames it read}."""
+    import dagster as dg
+
+    from eh_assets.cli.annotate_runner import annotate_clips
+    from eh_assets.progress import LOGGER
+    from eh_core.capture.groundtruth import read_product_file
+    from eh_core.capture.manifest import ClipManifest
+
+    handler = _EndLines()
+    LOGGER.addHandler(handler)
+    try:
+        with dg.DagsterInstance.ephemeral() as instance:
+            annotate_clips(instance, clips_root, [key], storage_root=storage / "shipped", only=("poses_2d",),
+                           estimators="blazepose", reuse_root=storage)
+    finally:
+        LOGGER.removeHandler(handler)
+    manifest = read_product_file(storage / "clip_manifest" / f"{key}.parquet", ClipManifest)
+    images = len(manifest.frames) * sum(1 for s in manifest.stream if s in ("", "rgb"))  # exo + ego RGB views
+    return {r["asset"]: {**r, "images": images} for r in handler.rows if r["asset"] in ("boxes_2d", "poses_2d")}
 
 
 def run_point(point: Point, work: Path, fresh: bool, timeout_min: float, only: tuple[str, ...]) -> dict | None:
@@ -256,6 +292,10 @@ def report(results: dict[str, dict], axes: dict[str, list[Point]], docs: Path | 
     parts = []
     for axis, points in axes.items():
         parts.append(f"### Axis `{axis}`\n\n" + markdown(axis, results, points))
+    if "full" in axes:
+        parts.append(shipped_table(results))
+    if "goal" in axes:
+        parts.append(goal_verdict(results.get(GOAL.name)))
     for target in (GOAL, RELEASE):
         parts.append(f"### Extrapolated: {target.frames} frames, {target.exo} exo, {target.people} people, "
                      f"`{target.size}` size (EXTRAPOLATION, not measured)\n\n" + extrapolate(results, axes, target))
@@ -272,12 +312,32 @@ def report(results: dict[str, dict], axes: dict[str, list[Point]], docs: Path | 
     return text
 
 
-# The release sequence extrapolated to (docs/performance.md): 3 minutes at 20 fps, 15 exo, 4 people, full size.
-RELEASE = Point(frames=3600, exo=15, people=4, size="full")
-# issue 15's goal: 30 s at 20 fps, 15 exo, 4 people, bench size, under 10 minutes on 2 cores
-GOAL = Point(frames=600, exo=15, people=4, size="bench")
 # assets that read no per-camera data (3D tracks only): their cost does not grow with cameras
 NO_CAMERA_INPUT = ("clip_manifest", "cylinders", "poses_3d_refined", "meshes")
+
+
+def shipped_table(results: dict[str, dict]) -> str:
+    """Markdown: detection and 2D pose with the shipped BlazePose at the ``full`` axis' sizes."""
+    lines = ["#### The `full` points with the shipped estimators (BlazePose, `--estimators blazepose`)\n",
+             "| clip | asset | images | CPU s | wall s | CPU ms / image | peak MB |", "|---|---|---|---|---|---|---|"]
+    for point in AXES["full"]:
+        for asset, r in results.get(point.name, {}).get("shipped", {}).items():
+            lines.append(f"| {point.name} | {asset} | {r['images']} | {_fmt(r['cpu_s'])} | {_fmt(r['wall_s'])} | "
+                         f"{1000 * r['cpu_s'] / max(r['images'], 1):.0f} | {r['peak_rss_mb']:.0f} |")
+    return "\n".join(lines) + "\n" if len(lines) > 3 else ""
+
+
+def goal_verdict(result: dict | None) -> str:
+    """The goal clip's whole run (every annotation asset, Dagster included) against the issue's bars."""
+    if result is None:
+        return f"**Goal ({GOAL.name})**: not measured.\n"
+    wall, cpu = result["wall_s"], result["cpu_s"]
+    peak = _total(result, "peak_rss_mb")
+    ok = wall < GOAL_WALL_S and peak < GOAL_PEAK_MB and not result["failed"]
+    return (f"**Goal ({GOAL.name}, measured)**: the whole run {wall / 60:.1f} min wall (bar "
+            f"{GOAL_WALL_S / 60:.0f}), {cpu / 60:.1f} min CPU, peak resident memory {peak / 1024:.2f} GB (bar "
+            f"{GOAL_PEAK_MB / 1024:.0f}); failed assets: {len(result['failed'])}: "
+            f"**{'met' if ok else 'not met'}**.\n")
 
 
 def extrapolate(results: dict[str, dict], axes: dict[str, list[Point]], target: Point = RELEASE) -> str:

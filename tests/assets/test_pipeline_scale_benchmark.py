@@ -38,3 +38,24 @@ def test_measure_two_tiny_points_and_write_the_doc(tmp_path):
     assert docs.read_text().count(ps.BEGIN) == 1 and "again" in docs.read_text()
     again = ps.ensure_clip(points[0], tmp_path / "clips")
     assert again[1] == 0.0  # cached
+
+
+def _row(asset, wall, cpu, peak):
+    return {"asset": asset, "status": "done", "wall_s": wall, "cpu_s": cpu, "peak_rss_mb": peak}
+
+
+def test_the_goal_verdict_reads_wall_memory_and_failures():
+    ok = {"wall_s": 540.0, "cpu_s": 700.0, "failed": [], "assets": {"a": _row("a", 500, 650, 3000)}}
+    assert "**met**" in ps.goal_verdict(ok) and "9.0 min wall" in ps.goal_verdict(ok)
+    assert "**not met**" in ps.goal_verdict({**ok, "wall_s": 601.0})
+    assert "**not met**" in ps.goal_verdict({**ok, "assets": {"a": _row("a", 500, 650, 9000)}})  # 8.8 GB
+    assert "**not met**" in ps.goal_verdict({**ok, "failed": ["meshes: boom"]})
+    assert "not measured" in ps.goal_verdict(None)
+
+
+def test_the_shipped_estimator_table_gives_a_cost_per_image():
+    full = ps.AXES["full"][0]
+    results = {full.name: {"shipped": {"boxes_2d": {**_row("boxes_2d", 30.0, 40.0, 1500), "images": 80}}}}
+    text = ps.shipped_table(results)
+    assert f"| {full.name} | boxes_2d | 80 | 40 |" in text and "| 500 |" in text  # 40 s / 80 images
+    assert ps.shipped_table({}) == ""
