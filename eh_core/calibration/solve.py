@@ -321,7 +321,11 @@ def adjust_rig(inputs: Inputs, recon: Reconstruction, device_fits: DeviceFits, c
                                  analytic_jacobian=config.ba_analytic_jacobian)
     floor_figures = {}
     if config.ba_ring_points and recon.frame_features is not None:
-        frame_pairs: dict = {}  # the RGB frames' matches, found in the first round, the same in every round
+        # The RGB frames' descriptor matches read no pose: found once, they serve every round (a
+        # third of a round's time on a 600-frame, 4-wearer clip).
+        defaults = FloorPointsSettings()
+        frame_pairs = (match_frame_pairs(_posed_rgb(solution, recon, devices, ego)[0], defaults.frame_offsets,
+                                         defaults.ratio) if config.ba_floor_rounds > 0 else [])
         solution, floor_figures = floor_point_rounds(
             solution, lambda current, gate: _with_floor_points(current, recon, exo_obs, dev_obs, devices, ego, config,
                                                                gate, frame_pairs),
@@ -377,14 +381,9 @@ def floor_point_rounds(solution: RigSolution, one_round, config: CameraPosesSett
     return solution, figures
 
 
-def _with_floor_points(solution: RigSolution, recon: Reconstruction, exo_obs: dict, dev_obs: dict, devices,
-                       ego: dict, config: CameraPosesSettings, gate_px: float,
-                       frame_pairs: dict | None = None) -> tuple[RigSolution, dict]:
-    """A rig BA from ``solution`` with the points of ``floor_points`` added (their exo and RGB
-    observations; exo search radius ``gate_px``); returns (solution, figures). The added points are
-    not returned with the model's (the ground plane is fitted to the SfM points, as without them).
-    ``frame_pairs``: a dict kept between rounds, where the RGB frames' descriptor matches
-    (``match_frame_pairs``: a third of a round's time on a 600-frame, 4-wearer clip) are found once."""
+def _posed_rgb(solution: RigSolution, recon: Reconstruction, devices, ego: dict) -> tuple[list, list]:
+    """Every calibrating RGB frame as a ``PosedImage`` under ``solution`` (devices in order, frames
+    ascending), and its (device, row in ``ego[device]``)."""
     rgb, rgb_key = [], []
     for d in devices:
         track = ego[d]
@@ -399,6 +398,17 @@ def _with_floor_points(solution: RigSolution, recon: Reconstruction, exo_obs: di
             feats = recon.frame_features[name]
             rgb.append(PosedImage(name, T, track.lenses["rgb"][i], feats.keypoints, feats.descriptors, int(f)))
             rgb_key.append((d, i))
+    return rgb, rgb_key
+
+
+def _with_floor_points(solution: RigSolution, recon: Reconstruction, exo_obs: dict, dev_obs: dict, devices,
+                       ego: dict, config: CameraPosesSettings, gate_px: float,
+                       frame_pairs: list) -> tuple[RigSolution, dict]:
+    """A rig BA from ``solution`` with the points of ``floor_points`` added (their exo and RGB
+    observations; exo search radius ``gate_px``); returns (solution, figures). The added points are
+    not returned with the model's (the ground plane is fitted to the SfM points, as without them).
+    ``frame_pairs``: ``match_frame_pairs`` of the RGB frames of ``_posed_rgb``, found once."""
+    rgb, rgb_key = _posed_rgb(solution, recon, devices, ego)
     exo_images = []
     for name in sorted(recon.T_cam_world):
         cam = image_group(name)
@@ -407,10 +417,7 @@ def _with_floor_points(solution: RigSolution, recon: Reconstruction, exo_obs: di
             exo_images.append(PosedImage(name, solution.T_cam_world[cam], exo_obs[cam].lens, feats.keypoints,
                                          feats.descriptors))
     settings = FloorPointsSettings(exo_gate_px=gate_px, exo_ratio_radius_px=config.ba_floor_ratio_radius_px)
-    frame_pairs = {} if frame_pairs is None else frame_pairs
-    if "pairs" not in frame_pairs:
-        frame_pairs["pairs"] = match_frame_pairs(rgb, settings.frame_offsets, settings.ratio)
-    found = floor_points(rgb, exo_images, settings, pairs=frame_pairs["pairs"])
+    found = floor_points(rgb, exo_images, settings, pairs=frame_pairs)
     if not len(found.points):
         return solution, found.figures
     n0 = len(solution.points)
