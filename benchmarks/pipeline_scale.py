@@ -117,34 +117,43 @@ class _EndLines(logging.Handler):
                                                                 "peak_rss_mb")})
 
 
+def _annotate(clips_root: Path, key: str, storage: Path, **options) -> tuple[list, list[dict]]:
+    """``annotate_clips`` of one clip on a fresh ephemeral instance, in this process: (its outcomes,
+    the end-line figures of every asset it ran). ``options``: ``annotate_clips``' keywords."""
+    import dagster as dg
+
+    from eh_assets.cli.annotate_runner import annotate_clips
+    from eh_assets.progress import LOGGER
+
+    handler = _EndLines()
+    LOGGER.addHandler(handler)
+    LOGGER.setLevel(logging.INFO)
+    try:
+        with dg.DagsterInstance.ephemeral() as instance:
+            outcomes = annotate_clips(instance, clips_root, [key], storage_root=storage, **options)
+    finally:
+        LOGGER.removeHandler(handler)
+    return outcomes, handler.rows
+
+
 def measure(point: Point, work: Path, only: tuple[str, ...] = ("meshes",)) -> dict:
     """Synthesizes (or reuses) the clip and annotates it in this process on a fresh ephemeral
     instance and storage; per-asset figures and the whole run's."""
     import shutil
 
-    import dagster as dg
-
-    from eh_assets.cli.annotate_runner import annotate_clips, find_clips
-    from eh_assets.progress import LOGGER
+    from eh_assets.cli.annotate_runner import find_clips
 
     clips_root = work / "clips"
     clip_dir, synth_s = ensure_clip(point, clips_root)
     storage = work / "storage" / point.name
     shutil.rmtree(storage, ignore_errors=True)
-    handler = _EndLines()
-    LOGGER.addHandler(handler)
-    LOGGER.setLevel(logging.INFO)
+    key = next(iter(find_clips(clips_root, [point.name])))
     wall0, cpu0 = time.perf_counter(), time.process_time()
-    try:
-        with dg.DagsterInstance.ephemeral() as instance:
-            key = next(iter(find_clips(clips_root, [point.name])))
-            outcomes = annotate_clips(instance, clips_root, [key], storage_root=storage, only=only)
-    finally:
-        LOGGER.removeHandler(handler)
+    outcomes, rows = _annotate(clips_root, key, storage, only=only)
     failed = [f"{o.asset}: {o.error}" for o in outcomes if o.status == "failed" and ":" not in o.asset]
     result = {"point": dataclasses.asdict(point), "name": point.name, "synth_s": synth_s,
               "wall_s": time.perf_counter() - wall0, "cpu_s": time.process_time() - cpu0,
-              "assets": {r["asset"]: r for r in handler.rows}, "failed": failed, "clip_dir": str(clip_dir)}
+              "assets": {r["asset"]: r for r in rows}, "failed": failed, "clip_dir": str(clip_dir)}
     if point in AXES["full"] and not failed:
         result["shipped"] = measure_shipped(clips_root, key, storage)
     return result
@@ -155,24 +164,14 @@ def measure_shipped(clips_root: Path, key: str, storage: Path) -> dict:
     --estimators blazepose --reuse``), the upstream products copied from ``storage``: what detection
     and 2D pose cost per image at the point's image size. {asset: end-line figures, plus
     ``images``: the views x frames it read}."""
-    import dagster as dg
-
-    from eh_assets.cli.annotate_runner import annotate_clips
-    from eh_assets.progress import LOGGER
     from eh_core.capture.groundtruth import read_product_file
     from eh_core.capture.manifest import ClipManifest
 
-    handler = _EndLines()
-    LOGGER.addHandler(handler)
-    try:
-        with dg.DagsterInstance.ephemeral() as instance:
-            annotate_clips(instance, clips_root, [key], storage_root=storage / "shipped", only=("poses_2d",),
-                           estimators="blazepose", reuse_root=storage)
-    finally:
-        LOGGER.removeHandler(handler)
+    _, rows = _annotate(clips_root, key, storage / "shipped", only=("poses_2d",), estimators="blazepose",
+                        reuse_root=storage)
     manifest = read_product_file(storage / "clip_manifest" / f"{key}.parquet", ClipManifest)
     images = len(manifest.frames) * sum(1 for s in manifest.stream if s in ("", "rgb"))  # exo + ego RGB views
-    return {r["asset"]: {**r, "images": images} for r in handler.rows if r["asset"] in ("boxes_2d", "poses_2d")}
+    return {r["asset"]: {**r, "images": images} for r in rows if r["asset"] in ("boxes_2d", "poses_2d")}
 
 
 def run_point(point: Point, work: Path, fresh: bool, timeout_min: float, only: tuple[str, ...]) -> dict | None:
