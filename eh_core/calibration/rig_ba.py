@@ -38,6 +38,7 @@ from eh_core.calibration.alignment import (
     yaw_translation_to_params,
 )
 from eh_core.calibration.localization import EgoRegistrationError
+from eh_core.calibration.wearer_faces import FACE_KEYPOINTS, SIFT_SIGMA_PX, FaceObservations
 from eh_core.cameras.base import CameraModel
 from eh_core.cameras.colmap_lens import ColmapLens
 from eh_core.progress import track
@@ -67,8 +68,11 @@ class RigSolution:
     points        (N, 3)
     T_cam_world   exo camera -> (4, 4) one pose per static camera
     S_world_vio   device -> Similarity (identity for the first device)
-    rms_px        "exo" / "ego" -> RMS reprojection error of the inlier observations
-    num_observations  "exo" / "ego" -> observations in the final fit
+    rms_px        "exo" / "ego" / "faces" -> RMS reprojection error of the inlier observations (px;
+                  faces: in units of each keypoint's expected error)
+    num_observations  "exo" / "ego" / "faces" -> observations in the final fit
+    face_offsets  device -> (5, 3) its wearer's face keypoints in the RGB camera frame (m); only
+                  devices with face observations
     """
 
     points: np.ndarray
@@ -76,6 +80,7 @@ class RigSolution:
     S_world_vio: dict
     rms_px: dict
     num_observations: dict
+    face_offsets: dict = dataclasses.field(default_factory=dict)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,9 +89,11 @@ class RigLayout:
 
     cameras      exo cameras, in parameter order (6 parameters each)
     devices      devices; ``devices[0]`` is held (not in the parameters), the others have ``dof``
-    num_points   3D points (3 parameters each, last)
+    num_points   3D points (3 parameters each)
     dof          7 (similarity) or 4 (gravity-metric: yaw + translation)
-    obs_starts   (len(cameras) + len(devices) + 1,) first observation of each camera / device
+    obs_starts   (len(cameras) + len(devices) + len(face_devices) + 1,) first observation of each
+                 camera / device / wearer's faces
+    face_devices devices with face observations: their face offsets (5 x 3 each) come last
     """
 
     cameras: tuple
@@ -94,6 +101,7 @@ class RigLayout:
     num_points: int
     dof: int
     obs_starts: np.ndarray
+    face_devices: tuple = ()
 
     @property
     def off_dev(self) -> int:
@@ -104,8 +112,16 @@ class RigLayout:
         return self.off_dev + self.dof * (len(self.devices) - 1)
 
     @property
-    def num_params(self) -> int:
+    def off_faces(self) -> int:
         return self.off_pts + 3 * self.num_points
+
+    @property
+    def num_params(self) -> int:
+        return self.off_faces + 3 * len(FACE_KEYPOINTS) * len(self.face_devices)
+
+    @property
+    def first_face_observation(self) -> int:
+        return int(self.obs_starts[len(self.cameras) + len(self.devices)])
 
     @property
     def num_observations(self) -> int:
@@ -120,6 +136,10 @@ class RigData:
     devices     device -> (T_vio_cam (T, 4, 4), Observations with one lens per frame)
     T_cam_vio   device -> (T, 4, 4)
     lens_blocks device -> [(lens model, (K_b,) observation indices)]: observations by lens
+    faces       device -> FaceObservations (``eh_core.calibration.wearer_faces``; frames as the
+                device's ``T_vio_cam``, which is its RGB camera's)
+    face_blocks device -> [(camera index in the exo order, (K_b,) observation indices)]
+    face_weight device -> (K,) ``SIFT_SIGMA_PX / sigma_px``: a face residual in SIFT-keypoint pixels
     """
 
     exo: Mapping[str, Observations]
@@ -127,10 +147,16 @@ class RigData:
     devices: Mapping[str, tuple]
     T_cam_vio: dict
     lens_blocks: dict
+    faces: Mapping[str, FaceObservations] = dataclasses.field(default_factory=dict)
+    face_blocks: dict = dataclasses.field(default_factory=dict)
+    face_weight: dict = dataclasses.field(default_factory=dict)
 
 
-def rig_data(exo: Mapping[str, Observations], devices: Mapping[str, tuple]) -> RigData:
-    """:class:`RigData` of exo camera and device observations (see :func:`bundle_adjust_rig`)."""
+def rig_data(exo: Mapping[str, Observations], devices: Mapping[str, tuple],
+             faces: Mapping[str, FaceObservations] | None = None) -> RigData:
+    """:class:`RigData` of exo camera, device and (optionally) wearer-face observations (see
+    :func:`bundle_adjust_rig`); face observations of a camera without exo observations or of an
+    unknown device are not used."""
     lens_blocks: dict[str, list[tuple[CameraModel, np.ndarray]]] = {}
     for d in devices:
         _, obs = devices[d]
@@ -141,14 +167,26 @@ def rig_data(exo: Mapping[str, Observations], devices: Mapping[str, tuple]) -> R
             keys.setdefault(lens.key, []).append(k)
             lens_of.setdefault(lens.key, lens)
         lens_blocks[d] = [(lens_of[key].camera(), np.array(idx)) for key, idx in keys.items()]
+    cams = list(exo)
+    used, face_blocks, face_weight = {}, {}, {}
+    for d, o in (faces or {}).items():
+        keep = np.isin(o.cameras, cams)
+        if d not in devices or not keep.any():
+            continue
+        o = FaceObservations(o.cameras[keep], o.frame_rows[keep], o.keypoints[keep], o.uv[keep], o.sigma_px[keep])
+        used[d] = o
+        face_blocks[d] = [(cams.index(c), np.flatnonzero(o.cameras == c)) for c in cams if (o.cameras == c).any()]
+        face_weight[d] = SIFT_SIGMA_PX / o.sigma_px
     return RigData(exo, {c: exo[c].lens.camera() for c in exo}, devices,
-                   {d: np.linalg.inv(devices[d][0]) for d in devices}, lens_blocks)
+                   {d: np.linalg.inv(devices[d][0]) for d in devices}, lens_blocks, used, face_blocks, face_weight)
 
 
 def rig_layout(data: RigData, num_points: int, gravity_metric: bool = False) -> RigLayout:
     cams, devs = tuple(data.exo), tuple(data.devices)
-    sizes = [len(data.exo[c].uv) for c in cams] + [len(data.devices[d][1].uv) for d in devs]
-    return RigLayout(cams, devs, num_points, 4 if gravity_metric else 7, np.r_[0, np.cumsum(sizes)])
+    face_devs = tuple(d for d in devs if d in data.faces)
+    sizes = ([len(data.exo[c].uv) for c in cams] + [len(data.devices[d][1].uv) for d in devs]
+             + [len(data.faces[d]) for d in face_devs])
+    return RigLayout(cams, devs, num_points, 4 if gravity_metric else 7, np.r_[0, np.cumsum(sizes)], face_devs)
 
 
 def _device_codec(layout: RigLayout):
@@ -158,8 +196,9 @@ def _device_codec(layout: RigLayout):
 
 
 def pack(layout: RigLayout, points: np.ndarray, exo_init: Mapping[str, np.ndarray],
-         S_init: Mapping[str, Similarity]) -> np.ndarray:
-    """(num_params,) parameters of exo poses ``T_cam_world``, free devices' ``S_world_vio`` and points."""
+         S_init: Mapping[str, Similarity], face_offsets: Mapping[str, np.ndarray] | None = None) -> np.ndarray:
+    """(num_params,) parameters of exo poses ``T_cam_world``, free devices' ``S_world_vio``, points
+    and the face offsets (device -> (5, 3); zeros where not given)."""
     to_params, _ = _device_codec(layout)
     off_cam, off_dev, dof = 0, layout.off_dev, layout.dof
     x = np.zeros(layout.num_params)
@@ -168,8 +207,22 @@ def pack(layout: RigLayout, points: np.ndarray, exo_init: Mapping[str, np.ndarra
         x[off_cam + 6 * i + 3:off_cam + 6 * i + 6] = exo_init[c][:3, 3]
     for i, d in enumerate(layout.devices[1:]):
         x[off_dev + dof * i:off_dev + dof * i + dof] = to_params(S_init[d])
-    x[layout.off_pts:] = np.asarray(points, dtype=np.float64).ravel()
+    x[layout.off_pts:layout.off_faces] = np.asarray(points, dtype=np.float64).ravel()
+    for i, d in enumerate(layout.face_devices):
+        if face_offsets is not None and d in face_offsets:
+            x[_face_slice(layout, i)] = np.asarray(face_offsets[d], dtype=np.float64).ravel()
     return x
+
+
+def _face_slice(layout: RigLayout, i: int) -> slice:
+    """Parameters of the ``i``-th face device's offsets."""
+    n = 3 * len(FACE_KEYPOINTS)
+    return slice(layout.off_faces + n * i, layout.off_faces + n * (i + 1))
+
+
+def unpack_faces(layout: RigLayout, x: np.ndarray) -> dict:
+    """device -> (5, 3) face offsets of ``x`` (face devices only)."""
+    return {d: x[_face_slice(layout, i)].reshape(-1, 3).copy() for i, d in enumerate(layout.face_devices)}
 
 
 def unpack(layout: RigLayout, x: np.ndarray, S_held: Similarity) -> tuple[np.ndarray, dict, dict]:
@@ -177,7 +230,7 @@ def unpack(layout: RigLayout, x: np.ndarray, S_held: Similarity) -> tuple[np.nda
     gets ``S_held``."""
     _, from_params = _device_codec(layout)
     off_cam, off_dev, dof = 0, layout.off_dev, layout.dof
-    X = x[layout.off_pts:].reshape(-1, 3)
+    X = x[layout.off_pts:layout.off_faces].reshape(-1, 3)
     poses = {}
     for i, c in enumerate(layout.cameras):
         T = np.eye(4)
@@ -209,7 +262,30 @@ def residuals(x: np.ndarray, layout: RigLayout, data: RigData, S_held: Similarit
         for lens, idx in data.lens_blocks[d]:
             r[idx] = lens.project(Xc[idx]) - (o.uv[idx] - 0.5)
         out[starts[len(cams) + j]:starts[len(cams) + j + 1]] = r
+    offsets, first = unpack_faces(layout, x), len(cams) + len(layout.devices)
+    for j, d in enumerate(layout.face_devices):
+        out[starts[first + j]:starts[first + j + 1]] = _face_residuals(d, offsets[d], poses, sims[d], data)
     return np.where(np.isfinite(out), out, 1e3)  # left the lens: large, finite
+
+
+def _face_world_points(d: str, offsets: np.ndarray, S: Similarity, data: RigData) -> tuple[np.ndarray, np.ndarray]:
+    """((K, 3) the world points of device ``d``'s face observations, (K, 3) the same in its VIO world)."""
+    o = data.faces[d]
+    T = data.devices[d][0][o.frame_rows]  # T_vio_cam of the RGB camera, per observation
+    X_vio = np.einsum("nij,nj->ni", T[:, :3, :3], offsets[o.keypoints]) + T[:, :3, 3]
+    return S.apply(X_vio), X_vio
+
+
+def _face_residuals(d: str, offsets: np.ndarray, poses: dict, S: Similarity, data: RigData) -> np.ndarray:
+    """(K, 2) device ``d``'s face observations' reprojection errors in SIFT-keypoint pixels."""
+    o = data.faces[d]
+    X, _ = _face_world_points(d, offsets, S, data)
+    r = np.empty((len(o), 2))
+    cams = tuple(data.exo)
+    for i, idx in data.face_blocks[d]:
+        T = poses[cams[i]]
+        r[idx] = data.exo_lens[cams[i]].project(X[idx] @ T[:3, :3].T + T[:3, 3]) - (o.uv[idx] - 0.5)
+    return r * data.face_weight[d][:, None]
 
 
 def _column_blocks(layout: RigLayout, data: RigData) -> list[tuple[int, np.ndarray]]:
@@ -230,6 +306,18 @@ def _column_blocks(layout: RigLayout, data: RigData) -> list[tuple[int, np.ndarr
         if j > 0:
             cols = np.c_[np.tile(layout.off_dev + layout.dof * (j - 1) + np.arange(layout.dof), (len(o.uv), 1)), cols]
         blocks.append((starts[len(layout.cameras) + j], cols))
+    first = len(layout.cameras) + len(layout.devices)
+    for j, d in enumerate(layout.face_devices):
+        o = data.faces[d]
+        cam_index = np.empty(len(o), dtype=np.int64)
+        for i, idx in data.face_blocks[d]:
+            cam_index[idx] = i
+        cols = [6 * cam_index[:, None] + np.arange(6)]
+        jd = layout.devices.index(d)
+        if jd > 0:
+            cols.append(np.tile(layout.off_dev + layout.dof * (jd - 1) + np.arange(layout.dof), (len(o), 1)))
+        cols.append(_face_slice(layout, j).start + 3 * o.keypoints[:, None] + np.arange(3))
+        blocks.append((starts[first + j], np.concatenate(cols, axis=1)))
     return blocks
 
 
@@ -326,15 +414,56 @@ def jacobian(x: np.ndarray, layout: RigLayout, data: RigData, S_held: Similarity
         else:  # yaw, translation
             d_dev = np.concatenate([-np.cross([0.0, 0.0, 1.0], X_vio)[:, :, None], d_t], axis=2)
         values.append(np.concatenate([PR @ d_dev, J_point], axis=2))
+    offsets = unpack_faces(layout, x)
+    for d in layout.face_devices:
+        values.append(_face_jacobian(d, offsets[d], x, layout, data, poses, sims[d]))
     for J in values:  # a point that left the lens: residual held constant, so zero rows
         J[~np.isfinite(J).all(axis=(1, 2))] = 0.0
     return _assemble(layout, _column_blocks(layout, data), values)
 
 
+def _face_jacobian(d: str, offsets: np.ndarray, x: np.ndarray, layout: RigLayout, data: RigData, poses: dict,
+                   S: Similarity) -> np.ndarray:
+    """(K, 2, k) device ``d``'s face residuals' Jacobian in :func:`_column_blocks`' column order:
+    the exo camera's pose (as :func:`jacobian`'s exo block), the device's similarity (none when
+    held) and the keypoint's offset. ``X = s R X_vio + t``, ``X_vio = R_t o + t_t``: d/d(log s) =
+    X - t, d/dr = -s R [X_vio]x J_r(r), d/dt = I, d/do = s R R_t; gravity-metric d/dpsi = e_z x (X - t)."""
+    o = data.faces[d]
+    X, X_vio = _face_world_points(d, offsets, S, data)
+    cams = tuple(data.exo)
+    P_world = np.empty((len(o), 2, 3))  # d pixel / d world point
+    d_cam = np.empty((len(o), 2, 6))
+    for i, idx in data.face_blocks[d]:
+        R = poses[cams[i]][:3, :3]
+        Xc = X[idx] @ R.T + poses[cams[i]][:3, 3]
+        P = _projection_jacobian(data.exo_lens[cams[i]], Xc)
+        d_r = -np.einsum("ij,njk->nik", R, _skew(X[idx])) @ _right_jacobian(x[6 * i:6 * i + 3])
+        d_cam[idx] = np.concatenate([P @ d_r, P], axis=2)
+        P_world[idx] = P @ R
+    T = data.devices[d][0][o.frame_rows]
+    d_offset = P_world @ (S.scale * S.R) @ T[:, :3, :3]
+    parts = [d_cam]
+    jd = layout.devices.index(d)
+    if jd > 0:
+        first = layout.off_dev + layout.dof * (jd - 1)
+        if layout.dof == 7:
+            d_S = np.concatenate([(X - S.t)[:, :, None],
+                                  -S.scale * S.R @ _skew(X_vio) @ _right_jacobian(x[first + 1:first + 4]),
+                                  np.broadcast_to(np.eye(3), (len(o), 3, 3))], axis=2)
+        else:
+            d_S = np.concatenate([np.cross([0.0, 0.0, 1.0], X - S.t)[:, :, None],
+                                  np.broadcast_to(np.eye(3), (len(o), 3, 3))], axis=2)
+        parts.append(P_world @ d_S)
+    parts.append(d_offset)
+    return np.concatenate(parts, axis=2) * data.face_weight[d][:, None, None]
+
+
 def bundle_adjust_rig(points: np.ndarray, exo_init: Mapping[str, np.ndarray], exo: Mapping[str, Observations],
                       devices: Mapping[str, tuple], S_init: Mapping[str, Similarity], *, loss_scale_px: float = 1.5,
                       gate_px: float = 4.0, max_nfev: int = 30, gravity_metric: bool = False,
-                      analytic_jacobian: bool = False) -> RigSolution:
+                      analytic_jacobian: bool = False, faces: Mapping[str, FaceObservations] | None = None,
+                      face_offsets: Mapping[str, np.ndarray] | None = None,
+                      face_gate_sigmas: float = 4.0) -> RigSolution:
     """One robust bundle adjustment of everything (module docstring).
 
     ``points`` (N, 3) and ``exo_init`` (camera -> T_cam_world) in the first device's VIO frame;
@@ -345,17 +474,25 @@ def bundle_adjust_rig(points: np.ndarray, exo_init: Mapping[str, np.ndarray], ex
     rotation about z plus a translation (4 DoF, scale 1) instead of a free similarity: then every
     device, not only the first, pins the tilt and scale of the model. ``analytic_jacobian``:
     :func:`jacobian` instead of scipy's finite differences over the sparsity (the same fit to
-    ~1e-8 relative in the Jacobian, fewer lens evaluations; docs/performance.md).
+    ~1e-8 relative in the Jacobian, fewer lens evaluations; docs/performance.md). ``faces``:
+    device -> FaceObservations of its wearer in the exo images (``eh_core.calibration.wearer_faces``),
+    points rigid to its RGB camera with offsets ``face_offsets`` (device -> (5, 3), the start;
+    zeros where not given) fitted too; a face observation is dropped beyond ``face_gate_sigmas``
+    expected errors.
     """
     if not list(devices):
         raise EgoRegistrationError("bundle_adjust_rig: no device (the world comes from VIO)")
-    data = rig_data(exo, devices)
+    data = rig_data(exo, devices, faces)
     layout = rig_layout(data, len(points), gravity_metric)
     S_held = S_init[layout.devices[0]]
     sparsity_full = jac_sparsity(layout, data)
     starts = layout.obs_starts
+    # The gate per observation: px for SIFT keypoints; a face residual is in SIFT-keypoint pixels
+    # (its error x SIFT_SIGMA_PX / its expected error), so its gate is face_gate_sigmas of those.
+    gate = np.full(starts[-1], gate_px)
+    gate[layout.first_face_observation:] = face_gate_sigmas * SIFT_SIGMA_PX
 
-    x = pack(layout, points, exo_init, S_init)
+    x = pack(layout, points, exo_init, S_init, face_offsets)
     keep = np.ones(starts[-1], bool)
     for _ in track(range(2), "bundle adjustment (rounds)"):  # fit, drop observations beyond the gate, refit
         rows2 = np.repeat(np.flatnonzero(keep) * 2, 2) + np.tile([0, 1], int(keep.sum()))
@@ -371,11 +508,13 @@ def bundle_adjust_rig(points: np.ndarray, exo_init: Mapping[str, np.ndarray], ex
         fit = least_squares(kept_residuals, x, **jac_options, loss="soft_l1", f_scale=loss_scale_px,
                             x_scale="jac", method="trf", tr_solver="lsmr", max_nfev=max_nfev)
         x = fit.x
-        keep = np.linalg.norm(residuals(x, layout, data, S_held), axis=1) < gate_px
+        keep = np.linalg.norm(residuals(x, layout, data, S_held), axis=1) < gate
     X, poses, sims = unpack(layout, x, S_held)
     r = np.linalg.norm(residuals(x, layout, data, S_held), axis=1)
-    n_exo = starts[len(layout.cameras)]
-    groups = {"exo": np.arange(starts[-1]) < n_exo, "ego": np.arange(starts[-1]) >= n_exo}
+    index, n_exo, n_faces = np.arange(starts[-1]), starts[len(layout.cameras)], layout.first_face_observation
+    groups = {"exo": index < n_exo, "ego": (index >= n_exo) & (index < n_faces), "faces": index >= n_faces}
+    r[n_faces:] /= SIFT_SIGMA_PX  # faces: in expected errors
     rms = {g: float(np.sqrt(np.mean(r[m & keep] ** 2))) if (m & keep).any() else float("nan") for g, m in groups.items()}
     counts = {g: int((m & keep).sum()) for g, m in groups.items()}
-    return RigSolution(X, poses, {d: Similarity(s.scale, s.R, s.t) for d, s in sims.items()}, rms, counts)
+    return RigSolution(X, poses, {d: Similarity(s.scale, s.R, s.t) for d, s in sims.items()}, rms, counts,
+                       unpack_faces(layout, x))

@@ -124,6 +124,11 @@ class CameraPosesSettings:
     (this project: the rounds' noise floor on tagging_s01 is 0.011-0.013 deg / 2.1-2.5 mm)"""
     ba_floor_stop_m: float = 0.005
     """... and none moved more than this."""
+    ba_wearer_faces: bool = False
+    """ba_ring_points: each round's BA also fits the wearers' face keypoints in the exo images
+    (``estimates/keypoints2d.parquet``, when the capture has it) as points rigid to their glasses
+    (this project, eh_core.calibration.wearer_faces; off: on fencing_s02 it moves the rig to
+    0.30 deg / 4.7 cm from 0.19 / 4.3, the SIFT data holding it; docs/camera-poses.md)."""
     min_inlier_ratio: float = 0.5
     """fewest RANSAC inliers per device, fraction (this project)."""
     ground_threshold_m: float = 0.1

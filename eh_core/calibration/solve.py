@@ -39,10 +39,19 @@ from eh_core.calibration.rig_ba import Observations, RigSolution, bundle_adjust_
 from eh_core.calibration.settings import CameraPosesError, CameraPosesSettings, check_settings, localization_config
 from eh_core.calibration.sfm import SfmError, image_group
 from eh_core.calibration.vio import EgoDevice, read_ego_device, uses_mps
+from eh_core.calibration.wearer_faces import (
+    ExoCamera,
+    Skeletons,
+    WearerFacesSettings,
+    associate,
+    face_agreement,
+    fit_offsets,
+)
 from eh_core.camera_poses import MAX_PARAMS, STATIC_FRAME, CameraPoses
 from eh_core.cameras.transforms import invert_rigid, mean_pose
 from eh_core.capture import ClipManifest, read_manifest
 from eh_core.capture.alignment_files import COLMAP_FROM_ARIA, read_alignment_files
+from eh_core.capture.estimates import KEYPOINTS2D_FILE, read_keypoints2d
 
 UP = np.array([0.0, 0.0, 1.0])
 
@@ -75,6 +84,8 @@ class SolveReport:
     # figures of our own alignment (release_alignment.agreement), "our_alignment_error": str}
     alignment_files: dict = dataclasses.field(default_factory=dict)
     rig_radius_m: float = float("nan")  # median distance of the exo cameras from their centroid
+    # wearer_faces.face_agreement of the product (gt-free; empty: no estimates/keypoints2d.parquet)
+    face_agreement: dict = dataclasses.field(default_factory=dict)
 
 
 def device_scale_inconsistency_m(device_scale: dict, rig_radius_m: float) -> float:
@@ -101,7 +112,8 @@ class Inputs:
     ego      device -> EgoDevice;  source: ``sfm`` or ``colmap_workplace``;  localize: RGB frames
     are localized against the exo model;  images / cameras: SfM's inputs (``sfm_inputs``);
     ego_images: device -> RGB frames given to SfM;  ego_calib: device -> EgoDevice at the frames
-    that calibrate it (``calibration_rows``; ``ego`` itself unless localized)
+    that calibrate it (``calibration_rows``; ``ego`` itself unless localized);  skeletons: the
+    exo views' 2D poses of ``estimates/keypoints2d.parquet`` for the wearer faces (None: not used)
     """
 
     manifest: ClipManifest
@@ -114,6 +126,7 @@ class Inputs:
     cameras: dict
     ego_images: dict
     ego_calib: dict
+    skeletons: Skeletons | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -185,7 +198,11 @@ def read_inputs(manifest: ClipManifest, config: CameraPosesSettings) -> Inputs:
     ego_calib = ({d: t.subset(calibration_rows(t.frames, config.calibration_max_frames_per_device,
                                                FloorPointsSettings().frame_offsets)) for d, t in ego.items()}
                  if localize else ego)
-    return Inputs(manifest, root, devices, ego, source, localize, images, cameras, ego_images, ego_calib)
+    skeletons = None
+    keypoints_file = root / "estimates" / KEYPOINTS2D_FILE
+    if keypoints_file.is_file():  # the gt-free face check; in the rig BA too with ba_wearer_faces
+        skeletons = Skeletons.from_keypoints2d(read_keypoints2d(root), manifest.exo_cameras)
+    return Inputs(manifest, root, devices, ego, source, localize, images, cameras, ego_images, ego_calib, skeletons)
 
 
 def reconstruct_clip(inputs: Inputs, config: CameraPosesSettings, lap=lambda stage: None) -> Reconstruction:
@@ -328,7 +345,8 @@ def adjust_rig(inputs: Inputs, recon: Reconstruction, device_fits: DeviceFits, c
                                          defaults.ratio) if config.ba_floor_rounds > 0 else [])
         solution, floor_figures = floor_point_rounds(
             solution, lambda current, gate: _with_floor_points(current, recon, exo_obs, dev_obs, devices, ego, config,
-                                                               gate, frame_pairs),
+                                                               gate, frame_pairs,
+                                                               inputs.skeletons if config.ba_wearer_faces else None),
             config)
     T_cam_world = {n: solution.T_cam_world[image_group(n)] for n in recon.T_cam_world
                    if image_group(n) in solution.T_cam_world}
@@ -403,11 +421,12 @@ def _posed_rgb(solution: RigSolution, recon: Reconstruction, devices, ego: dict)
 
 def _with_floor_points(solution: RigSolution, recon: Reconstruction, exo_obs: dict, dev_obs: dict, devices,
                        ego: dict, config: CameraPosesSettings, gate_px: float,
-                       frame_pairs: list) -> tuple[RigSolution, dict]:
+                       frame_pairs: list, skeletons: Skeletons | None = None) -> tuple[RigSolution, dict]:
     """A rig BA from ``solution`` with the points of ``floor_points`` added (their exo and RGB
-    observations; exo search radius ``gate_px``); returns (solution, figures). The added points are
-    not returned with the model's (the ground plane is fitted to the SfM points, as without them).
-    ``frame_pairs``: ``match_frame_pairs`` of the RGB frames of ``_posed_rgb``, found once."""
+    observations; exo search radius ``gate_px``) and, given ``skeletons``, the wearers' faces
+    (``wearer_faces``, associated under ``solution``); returns (solution, figures). The added
+    points are not returned with the model's (the ground plane is fitted to the SfM points, as
+    without them). ``frame_pairs``: ``match_frame_pairs`` of the RGB frames of ``_posed_rgb``, found once."""
     rgb, rgb_key = _posed_rgb(solution, recon, devices, ego)
     exo_images = []
     for name in sorted(recon.T_cam_world):
@@ -418,8 +437,9 @@ def _with_floor_points(solution: RigSolution, recon: Reconstruction, exo_obs: di
                                          feats.descriptors))
     settings = FloorPointsSettings(exo_gate_px=gate_px, exo_ratio_radius_px=config.ba_floor_ratio_radius_px)
     found = floor_points(rgb, exo_images, settings, pairs=frame_pairs)
-    if not len(found.points):
-        return solution, found.figures
+    faces, offsets, face_figures = _wearer_faces(solution, skeletons, exo_obs, devices, ego)
+    if not len(found.points) and not faces:
+        return solution, {**found.figures, **face_figures}
     n0 = len(solution.points)
     points = np.r_[solution.points, found.points]
     exo_new = dict(exo_obs)
@@ -435,8 +455,27 @@ def _with_floor_points(solution: RigSolution, recon: Reconstruction, exo_obs: di
                                               np.r_[o.frame_rows, np.full(len(rows), frame_row)]))
     refined = bundle_adjust_rig(points, solution.T_cam_world, exo_new, dev_new, solution.S_world_vio,
                                 gate_px=config.ego_refine_gate_px, gravity_metric=config.ba_gravity_metric_vio,
-                                max_nfev=config.ba_ring_max_nfev, analytic_jacobian=config.ba_analytic_jacobian)
-    return dataclasses.replace(refined, points=refined.points[:n0]), found.figures
+                                max_nfev=config.ba_ring_max_nfev, analytic_jacobian=config.ba_analytic_jacobian,
+                                faces=faces, face_offsets=offsets, face_gate_sigmas=WearerFacesSettings().gate_sigmas)
+    face_figures["faces_used"] = refined.num_observations.get("faces", 0)
+    face_figures["faces_rms_sigmas"] = refined.rms_px.get("faces", float("nan"))
+    return dataclasses.replace(refined, points=refined.points[:n0]), {**found.figures, **face_figures}
+
+
+def _wearer_faces(solution: RigSolution, skeletons: Skeletons | None, exo_obs: dict, devices, ego: dict):
+    """(device -> FaceObservations, device -> (5, 3) starting offsets, figures) of the wearers'
+    faces in the exo images under ``solution`` (``wearer_faces``): offsets from the previous
+    round, or fitted with the rig held where a device has none yet. Nothing without skeletons."""
+    if skeletons is None:
+        return {}, {}, {}
+    cameras = {c: ExoCamera(solution.T_cam_world[c], exo_obs[c].lens) for c in solution.T_cam_world if c in exo_obs}
+    start = {d: solution.face_offsets.get(d, np.zeros((5, 3))) for d in devices}
+    faces = associate(skeletons, cameras, {d: (ego[d].frames, ego[d].T_vio_cam["rgb"], solution.S_world_vio[d],
+                                               start[d]) for d in devices})
+    offsets = {d: start[d] if d in solution.face_offsets else
+               fit_offsets(faces[d], cameras, ego[d].T_vio_cam["rgb"], solution.S_world_vio[d], start[d])
+               for d in faces}
+    return faces, offsets, {"faces_associated": int(sum(len(f) for f in faces.values()))}
 
 
 def _heads(ego: dict, devices, S_by_device: dict) -> tuple[np.ndarray, list[str]]:
@@ -555,6 +594,8 @@ def solve_camera_poses_with_report(
     watch.lap("ground")
     product = assemble(inputs, recon, device_fits, world)
     watch.lap("assemble")
+    faces = face_agreement(product, inputs.skeletons) if inputs.skeletons is not None else {}
+    watch.lap("face_agreement")
     exo, devices = manifest.exo_cameras, inputs.devices
     report = SolveReport(
         source=inputs.source,
@@ -580,6 +621,7 @@ def solve_camera_poses_with_report(
         head_height_max_m=_finite_extreme(np.nanmax, world.head_check.heights),
         alignment_files=alignment_files,
         rig_radius_m=rig_radius(product),
+        face_agreement=faces,
     )
     return product, report
 

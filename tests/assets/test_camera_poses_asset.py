@@ -11,7 +11,7 @@ import dagster as dg
 import numpy as np
 import pytest
 
-from eh_assets.defs.assets.camera_poses import camera_poses, device_scale_check
+from eh_assets.defs.assets.camera_poses import camera_poses, device_scale_check, wearer_faces_check
 from eh_assets.defs.assets.manifest import clip_manifest
 from eh_assets.definitions import build_resources
 from eh_assets.defs.io_manager import read_product
@@ -54,9 +54,11 @@ def test_materialize_stores_poses_and_passes_checks(data_root, tmp_path):
     assert isinstance(stored, CameraPoses) and stored.source == "colmap_workplace"
     assert stored.ground_normal == [0.0, 0.0, 1.0]
     assert set(checks) == {"exo_reprojection_error", "exo_cameras_registered", "devices_aligned",
-                           "head_heights_plausible", "device_scales_metric", "accuracy_against_gt",
-                           "alignment_files_agree"}
+                           "head_heights_plausible", "device_scales_metric", "wearer_faces_agree",
+                           "accuracy_against_gt", "alignment_files_agree"}
     assert "not measured" in checks["alignment_files_agree"].metadata["result"].value  # no .pkl files
+    faces = checks["wearer_faces_agree"].metadata  # poses from gt: the faces at the noise level (1.18)
+    assert faces["face_observations"].value > 100 and faces["face_error_median_sigmas"].value < 1.35, faces
     assert all(c.passed for c in checks.values()), {k: c.description for k, c in checks.items()}
     accuracy = checks["accuracy_against_gt"].metadata
     assert accuracy["camera_position_error_m_median"].value <= 0.02  # the acceptance bar
@@ -97,3 +99,19 @@ def test_device_scale_check_warns_on_disagreeing_vio_scales():
     good = device_scale_check(_report({"aria01": 1.0, "aria02": 1.0016, "aria03": 0.9989}), 0.02)
     assert good.passed and good.metadata["device_scale_inconsistency_m"].value == pytest.approx(0.008)
     assert not device_scale_check(_report({"aria01": 1.0, "aria02": 1.001}, radius=float("nan")), 0.02).passed
+
+
+def test_wearer_faces_check_warns_naming_the_camera_and_is_not_measured_without_keypoints():
+    """fencing_s02's default solve: cam04 (10 cm off) reads 3.17 expected errors: WARN naming it;
+    no keypoints in the capture: not measured (passes, says so)."""
+    figures = {"face_error_median_sigmas": 1.83, "face_observations": 5248,
+               "face_error_median_sigmas_cam01": 1.60, "face_error_median_sigmas_cam04": 3.17}
+    bad = wearer_faces_check(SimpleNamespace(face_agreement=figures), 1.5)
+    assert not bad.passed and bad.severity == dg.AssetCheckSeverity.WARN
+    assert bad.metadata["face_error_median_sigmas_worst"].value == pytest.approx(3.17)
+    assert "cam04" in bad.description and "FAILS" in bad.metadata["result"].value
+    good = wearer_faces_check(SimpleNamespace(face_agreement={**figures, "face_error_median_sigmas_cam04": 1.2,
+                                                              "face_error_median_sigmas_cam01": 1.3}), 1.5)
+    assert good.passed
+    none = wearer_faces_check(SimpleNamespace(face_agreement={}), 1.5)
+    assert none.passed and "not measured" in none.metadata["result"].value

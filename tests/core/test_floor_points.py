@@ -9,23 +9,8 @@ from scipy.spatial.transform import Rotation
 from eh_core.calibration.alignment import Similarity, rotation_error_deg
 from eh_core.calibration.floor_points import FloorPointsSettings, PosedImage, floor_points, match_frame_pairs
 from eh_core.calibration.rig_ba import Observations, bundle_adjust_rig
-from eh_core.cameras.colmap_lens import ColmapLens
-from eh_core.cameras.posed import PosedCamera
-from eh_core.cameras.readers import camera_to_colmap
 from eh_core.cameras.transforms import invert_rigid
-from eh_core.synth.rig import SIZE_PRESETS, aria_rig
-
-
-def _lens():
-    model = aria_rig(0, 0, SIZE_PRESETS["sample"]).models["rgb"]  # 256 px Aria RGB fisheye
-    name, params = camera_to_colmap(model)
-    return model, ColmapLens(name, model.width, model.height, np.asarray(params))
-
-
-def _look_at(centre, target):
-    """T_cam_world (4, 4) of an upright camera at ``centre`` looking at ``target``: the pose of
-    ``PosedCamera.look_at`` (the lens plays no part in it)."""
-    return np.array(PosedCamera.look_at(_lens()[0], centre, target).T_cam_world)
+from tests.rig_scene import look_at, rgb_lens
 
 
 def _scene(seed=0, noise_px=0.3):
@@ -34,7 +19,7 @@ def _scene(seed=0, noise_px=0.3):
     circle at 1.6 m looking down and ahead. Keypoints: projections + noise, descriptors + noise,
     plus random distractors."""
     rng = np.random.default_rng(seed)
-    camera, lens = _lens()
+    camera, lens = rgb_lens()
     floor = np.c_[rng.uniform(-3, 3, (900, 2)), np.zeros(900)]
     floor = floor[np.linalg.norm(floor[:, :2], axis=1) < 3.0]
     body = rng.uniform([-0.3, -0.3, 0.8], [0.3, 0.3, 1.8], (150, 3))
@@ -53,7 +38,7 @@ def _scene(seed=0, noise_px=0.3):
         d = np.r_[d, rng.uniform(0, 512 / np.sqrt(128 / 3), (junk, 128)).astype(np.float32)]
         return PosedImage(name, T, lens, kp, d.astype(np.float32), time), seen
 
-    exo_T = {f"cam{k + 1:02d}": _look_at(np.array([6 * np.cos(a), 6 * np.sin(a), 2.5]), np.array([0.0, 0.0, 0.0]))
+    exo_T = {f"cam{k + 1:02d}": look_at(np.array([6 * np.cos(a), 6 * np.sin(a), 2.5]), np.array([0.0, 0.0, 0.0]))
              for k, a in enumerate((0.3, 2.4, 4.4))}
     exo = [image(c, T)[0] for c, T in exo_T.items()]
     rgb, T_vio_cam = [], {}
@@ -63,7 +48,7 @@ def _scene(seed=0, noise_px=0.3):
             a = 2 * np.pi * k / 50 + 2 * j
             centre = np.array([2.0 * np.cos(a), 2.0 * np.sin(a), 1.6])
             ahead = np.array([np.cos(a + 1.8), np.sin(a + 1.8), 0.0])
-            T = _look_at(centre, centre + 2.0 * ahead + [0, 0, -1.6])
+            T = look_at(centre, centre + 2.0 * ahead + [0, 0, -1.6])
             Ts.append(invert_rigid(T))
             rgb.append(image(f"{d}/rgb/{k:05d}.jpg", T, time=k)[0])
         T_vio_cam[d] = np.array(Ts)
@@ -82,7 +67,7 @@ def test_floor_points_are_triangulated_and_found_in_the_exo_images():
     # rig BA refines these points). Bars ~2x above: median 1.5 cm, 90% within 4 cm.
     error = np.linalg.norm(found.points - points[nearest], axis=1)
     assert np.median(error) < 0.015 and np.mean(error < 0.04) > 0.9, np.percentile(error, [50, 90, 100])
-    camera, _ = _lens()
+    camera, _ = rgb_lens()
     for e, (rows, uv) in found.exo.items():  # exo observations are the right points (noise 0.3 px)
         T = exo[e].T_cam_world
         truth = camera.project(points[nearest[rows]] @ T[:3, :3].T + T[:3, 3]) + 0.5
@@ -114,7 +99,7 @@ def test_floor_points_pin_an_exo_camera_the_model_points_cannot():
     the rig BA leaves it where it started (0.5 deg / 5 cm off); with the ring points it is pinned."""
     points, n_floor, exo_T, exo, rgb, T_vio_cam, lens = _scene(seed=1)
     rng = np.random.default_rng(2)
-    camera, _ = _lens()
+    camera, _ = rgb_lens()
     walls = np.c_[9 * np.cos(t := rng.uniform(0, 2 * np.pi, 800)), 9 * np.sin(t), rng.uniform(0, 3, 800)]
 
     def observe(T):

@@ -18,41 +18,26 @@ from eh_core.calibration.colmap_db import FrameFeatures
 from eh_core.calibration.device_alignment import refine_device_alignment
 from eh_core.calibration.localization import LocalizationSettings, ModelDescriptors, localize_frame, match_to_model
 from eh_core.calibration.reconstruction import exo_observations
-from eh_core.calibration.rig_ba import Observations, bundle_adjust_rig
+from eh_core.calibration.rig_ba import bundle_adjust_rig
 from eh_core.calibration.settings import CameraPosesSettings
 from eh_core.calibration.solve import solve_camera_poses_with_report
-from eh_core.cameras.colmap_lens import ColmapLens
-from eh_core.cameras.posed import PosedCamera
-from eh_core.cameras.readers import camera_to_colmap
 from eh_core.cameras.transforms import invert_rigid
 from eh_core.evaluation.camera_poses import evaluate_camera_poses
-from eh_core.synth.rig import SIZE_PRESETS, aria_rig
+from tests.rig_scene import look_at, rgb_lens, rig_scene
 
 
 # --------------------------------------------------------------------------- synthetic matches
-def _rgb_lens():
-    model = aria_rig(0, 0, SIZE_PRESETS["sample"]).models["rgb"]  # 256 px Aria RGB, as in the sample clips
-    name, params = camera_to_colmap(model)
-    return model, ColmapLens(name, model.width, model.height, np.asarray(params))
-
-
-def _look_at(centre, target):
-    """T_cam_world (4, 4) of an upright camera at ``centre`` looking at ``target``: the pose of
-    ``PosedCamera.look_at`` (the lens plays no part in it)."""
-    return np.array(PosedCamera.look_at(_rgb_lens()[0], centre, target).T_cam_world)
-
-
 def _scene(num_frames=30, noise_px=0.3, outlier_fraction=0.2, starved=(), seed=0):
     """A walking camera (VIO poses in metres) looking at a cloud of points; the 'model' is that
     world under a random similarity. Frames in ``starved`` get 6 matches only (too few for PnP)."""
     rng = np.random.default_rng(seed)
-    camera, lens = _rgb_lens()
+    camera, lens = rgb_lens()
     points_vio = rng.uniform([-4, -4, 0], [4, 4, 2.5], (3000, 3))
     T_vio_cam = []
     for k in range(num_frames):
         a = 2 * np.pi * k / num_frames / 3
         centre = np.array([2.5 * np.cos(a), 2.5 * np.sin(a), 1.6]) + rng.normal(0, 0.02, 3)
-        T_vio_cam.append(invert_rigid(_look_at(centre, np.array([0.0, 0.0, 1.0]))))
+        T_vio_cam.append(invert_rigid(look_at(centre, np.array([0.0, 0.0, 1.0]))))
     S_model_vio = Similarity(0.37, Rotation.from_rotvec(rng.normal(0, 1, 3)).as_matrix(), rng.normal(0, 3, 3))
     frames = []
     for k, T in enumerate(T_vio_cam):
@@ -164,44 +149,10 @@ def test_every_rgb_frame_is_localized_and_ego_poses_meet_the_bar(solved):
 
 
 # --------------------------------------------------------------------------- rig bundle adjustment
-def _rig_scene(seed=0, noise_px=0.3):
-    """3 static cameras and 2 walking devices (15 frames each) around a cloud of points. World =
-    device 1's VIO; device 2's VIO world is turned about z (gravity) and shifted, as Aria's are."""
-    rng = np.random.default_rng(seed)
-    camera, lens = _rgb_lens()
-    points = rng.uniform([-4, -4, 0], [4, 4, 2.5], (600, 3))
-    target = np.array([0.0, 0.0, 1.0])
-    exo = {f"cam{k + 1:02d}": _look_at(np.array([6 * np.cos(a), 6 * np.sin(a), 2.0]), target)
-           for k, a in enumerate((0.3, 2.4, 4.4))}
-    S_true = {"aria01": Similarity.identity(),
-              "aria02": Similarity(1.0, Rotation.from_euler("z", 40, degrees=True).as_matrix(), np.array([1.5, -0.7, 0.3]))}
-
-    def observe(T_cam_world):
-        X_cam = (T_cam_world @ np.c_[points, np.ones(len(points))].T).T[:, :3]
-        uv = camera.project(X_cam)
-        rows = np.flatnonzero(camera.is_in_image(uv) & np.all(np.isfinite(uv), axis=1))
-        return rows, uv[rows] + rng.normal(0, noise_px, (rows.size, 2)) + 0.5  # project -> COLMAP pixels
-
-    exo_obs = {c: Observations(lens, *observe(T)) for c, T in exo.items()}
-    devices = {}
-    for j, d in enumerate(S_true):
-        T_vio_cam, rows, uv, frame_rows = [], [], [], []
-        for k in range(15):
-            a = 2 * np.pi * k / 15 + j
-            centre = np.array([2.0 * np.cos(a), 2.0 * np.sin(a), 1.6])
-            T_cam_world = _look_at(centre, centre + [np.cos(a + 2.0), np.sin(a + 2.0), -0.1])
-            T_vio_cam.append(invert_rigid(S_true[d].inverse().apply_to_poses(T_cam_world[None])[0]))
-            r, p = observe(T_cam_world)
-            rows.append(r), uv.append(p), frame_rows.append(np.full(r.size, k))
-        devices[d] = (np.array(T_vio_cam),
-                      Observations([lens] * 15, np.concatenate(rows), np.concatenate(uv), np.concatenate(frame_rows)))
-    return points, exo, exo_obs, devices, S_true
-
-
 def test_rig_bundle_adjustment_with_gravity_aligned_metric_vio():
     """``gravity_metric``: device 2's VIO world enters by a yaw and a translation only (scale 1,
     z kept), and the solve recovers the scene from a start off by 0.3 deg tilt, 0.4 % scale and cm."""
-    points, exo, exo_obs, devices, S_true = _rig_scene()
+    points, exo, exo_obs, devices, S_true = rig_scene()
     rng = np.random.default_rng(1)
     exo_init = {}
     for c, T in exo.items():  # start 0.2 deg / 3 cm off
@@ -253,7 +204,7 @@ def test_rig_ba_jacobian_is_the_derivative_of_the_residuals(gravity_metric):
 
     from eh_core.calibration import rig_ba
 
-    points, exo, exo_obs, devices, S_true = _rig_scene()
+    points, exo, exo_obs, devices, S_true = rig_scene()
     data = rig_ba.rig_data(exo_obs, devices)
     layout = rig_ba.rig_layout(data, len(points), gravity_metric)
     S_init = {"aria01": Similarity.identity(),
@@ -272,7 +223,7 @@ def test_rig_ba_jacobian_is_the_derivative_of_the_residuals(gravity_metric):
 
 def test_rig_ba_with_the_analytic_jacobian_lands_where_finite_differences_do():
     """The same fit by either Jacobian: exo cameras within 0.005 deg / 0.5 mm of each other."""
-    points, exo, exo_obs, devices, S_true = _rig_scene()
+    points, exo, exo_obs, devices, S_true = rig_scene()
     rng = np.random.default_rng(3)
     exo_init = {c: T.copy() for c, T in exo.items()}
     for T in exo_init.values():

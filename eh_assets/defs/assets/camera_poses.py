@@ -31,12 +31,13 @@ CHECK_HEAD_HEIGHTS = "head_heights_plausible"
 CHECK_ACCURACY = "accuracy_against_gt"
 CHECK_ALIGNMENT_FILES = "alignment_files_agree"
 CHECK_DEVICE_SCALES = "device_scales_metric"
+CHECK_WEARER_FACES = "wearer_faces_agree"
 
 
 _DEFAULTS = CameraPosesSettings()
 CHECK_FIELDS = ("reprojection_warn_px", "reprojection_error_px", "inlier_ratio_warn", "accuracy_rotation_deg",
                 "accuracy_position_m", "accuracy_ego_rotation_deg", "accuracy_ego_position_m", "accuracy_ground_m",
-                "device_scale_warn_m")
+                "device_scale_warn_m", "face_error_warn_sigmas")
 
 
 class CameraPosesConfig(dg.Config):
@@ -124,6 +125,10 @@ class CameraPosesConfig(dg.Config):
     device_scale_warn_m: float = Field(0.02, description="WARN when the devices' VIO -> world scales disagree "
                                        "by more than this across the rig (largest |scale - 1| x rig radius; VIO "
                                        "is metric; this project: the exo position bar, docs/camera-poses.md)")
+    face_error_warn_sigmas: float = Field(1.5, description="WARN when an exo camera's median face-keypoint error "
+                                          "(the wearers' faces under the poses, in expected errors) exceeds this "
+                                          "(1.18 at the noise level; this project: 1.27 at worst on the sample clips' "
+                                          "gt, 3.2 for fencing_s02's 10 cm camera, docs/camera-poses.md)")
     accuracy_ground_m: float = Field(0.03, description="gt check: ground_height_error_m, the estimated ground's "
                                      "median height above gt's floor (this project: ~2 cm wanted; 1.1 / 0.6 cm "
                                      "measured on the sample clips)")
@@ -151,6 +156,9 @@ _SPECS = [
     dg.AssetCheckSpec(CHECK_DEVICE_SCALES, asset=ASSET, description="gt-free: every device's VIO -> world "
                       "scale is 1 (VIO is metric); WARN when the disagreement across the rig exceeds the Config "
                       "bar (a rig in a wrong basin, docs/camera-poses.md)"),
+    dg.AssetCheckSpec(CHECK_WEARER_FACES, asset=ASSET, description="gt-free: the wearers' face keypoints in "
+                      "each exo camera agree with its pose and the glasses' VIO trajectories; WARN above the "
+                      "Config bar (a camera off the wearers, docs/camera-poses.md)"),
     dg.AssetCheckSpec(CHECK_ACCURACY, asset=ASSET, description="with gt/: rotation / position errors after a "
                       "rig similarity alignment and the ground's height error (WARN above the acceptance bars)"),
     dg.AssetCheckSpec(CHECK_ALIGNMENT_FILES, asset=ASSET, description="where colmap/workplace holds the release's "
@@ -240,8 +248,30 @@ def _checks(poses: CameraPoses, report, config: CameraPosesConfig, manifest: Cli
         asset_key=ASSET, severity=dg.AssetCheckSeverity.ERROR, description=report.head_check_message,
         metadata={"head_height_median_m": _num(report.head_height_median_m)})
     yield device_scale_check(report, config.device_scale_warn_m)
+    yield wearer_faces_check(report, config.face_error_warn_sigmas)
     yield _accuracy_check(poses, config, manifest)
     yield _alignment_files_check(report)
+
+
+def wearer_faces_check(report, warn_sigmas: float) -> dg.AssetCheckResult:
+    """WARN when the wearers' face keypoints in some exo camera disagree with the poses
+    (``eh_core.calibration.wearer_faces.face_agreement``): a gt-free, per-camera sign of a camera
+    off the wearers' VIO trajectories. Not measured without ``estimates/keypoints2d.parquet``."""
+    figures = report.face_agreement
+    per_camera = {k.removeprefix("face_error_median_sigmas_"): v for k, v in figures.items()
+                  if k.startswith("face_error_median_sigmas_")}
+    if not per_camera:
+        return not_measured(CHECK_WEARER_FACES, "no face keypoints of the wearers in the exo views "
+                            "(estimates/keypoints2d.parquet)", asset_key=ASSET)
+    worst = max(per_camera, key=per_camera.get)
+    return bar_check(
+        CHECK_WEARER_FACES, Bar("face_error_median_sigmas_worst", _num(per_camera[worst]), "<=", warn_sigmas),
+        asset_key=ASSET, severity=dg.AssetCheckSeverity.WARN,
+        description=f"{worst}: the wearers' faces {per_camera[worst]:.2f} expected errors off (median); "
+                    f"all cameras {figures['face_error_median_sigmas']:.2f}",
+        metadata={"face_observations": int(figures["face_observations"]),
+                  "face_error_median_sigmas": _num(figures["face_error_median_sigmas"]),
+                  **{f"{c}_face_error_median_sigmas": _num(v) for c, v in per_camera.items()}})
 
 
 def _alignment_files_check(report) -> dg.AssetCheckResult:
@@ -273,6 +303,7 @@ def _known_calibration_checks(poses: CameraPoses, config: CameraPosesConfig, man
     yield not_measured(CHECK_DEVICES_ALIGNED, "no Aria device", asset_key=ASSET)
     yield not_measured(CHECK_HEAD_HEIGHTS, "no wearers", asset_key=ASSET)
     yield not_measured(CHECK_DEVICE_SCALES, "no Aria device", asset_key=ASSET)
+    yield not_measured(CHECK_WEARER_FACES, "no Aria device", asset_key=ASSET)
     yield _accuracy_check(poses, config, manifest)
     yield not_measured(CHECK_ALIGNMENT_FILES, "no Aria device", asset_key=ASSET)
 
