@@ -44,6 +44,7 @@ class BoxSettings:
     min_in_image: float = 0.5  # unmatched proposals with less of the cylinder in the image: not visible
     bottom_weight: float = 2.0  # refinement cost: IoU - this x |bottom edge difference| / proposal height
     temporal_weight: float = 1.0  # refinement cost: + this x IoU with the person's box one frame before
+    depth_order: bool = False  # match a proposal by its part not hidden by nearer proposals (off: measured worse, docs/boxes.md)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,7 +57,7 @@ class Boxes2D(Product):
         proposal              (N, 4) f8 the clipped cylinder projection ``[x0, y0, x1, y1]``
         score                 (N,) f8  the matched detection's confidence, 0 when unmatched
         detection_score       (N,) f8  the same, NaN when unmatched
-        match_iou             (N,) f8  IoU proposal <-> matched detection, NaN when unmatched
+        match_iou             (N,) f8  IoU proposal (its visible part with depth_order) <-> matched detection, NaN when unmatched
         source                (N,) str ``"refined"`` or ``"proposal"``
         matched               (N,) bool
         depth                 (N,) f8  camera centre -> cylinder centre, metres
@@ -139,6 +140,32 @@ def occlusion_ratios(boxes: np.ndarray, depth: np.ndarray, grid: int = 12) -> np
         inside = ((px[:, None] >= nearer[None, :, 0]) & (px[:, None] <= nearer[None, :, 2])
                   & (py[:, None] >= nearer[None, :, 1]) & (py[:, None] <= nearer[None, :, 3]))
         out[i] = inside.any(axis=1).mean()
+    return out
+
+
+def visible_parts(boxes: np.ndarray, depth: np.ndarray, grid: int = 12) -> np.ndarray:
+    """(K, 4) boxes of one image, (K,) depths -> (K, 4) the box of each one's part that no nearer
+    box covers (the bounding box of its uncovered points on a ``grid x grid`` lattice, as
+    :func:`occlusion_ratios`); a box covered entirely is returned whole. A detector sees a person
+    partly behind another as that visible part (its box is modal), so this, not the amodal
+    proposal, is what its detection should be compared with."""
+    out = np.asarray(boxes, dtype=np.float64).copy()
+    t = (np.arange(grid) + 0.5) / grid
+    for i in range(len(out)):
+        nearer = boxes[depth < depth[i]]
+        if len(nearer) == 0:
+            continue
+        x = boxes[i, 0] + t * (boxes[i, 2] - boxes[i, 0])
+        y = boxes[i, 1] + t * (boxes[i, 3] - boxes[i, 1])
+        px, py = (a.ravel() for a in np.meshgrid(x, y))
+        covered = ((px[:, None] >= nearer[None, :, 0]) & (px[:, None] <= nearer[None, :, 2])
+                   & (py[:, None] >= nearer[None, :, 1]) & (py[:, None] <= nearer[None, :, 3])).any(axis=1)
+        if covered.all() or not covered.any():
+            continue
+        half_x, half_y = (boxes[i, 2] - boxes[i, 0]) / (2 * grid), (boxes[i, 3] - boxes[i, 1]) / (2 * grid)
+        free_x, free_y = px[~covered], py[~covered]  # lattice points are cell centres: extend by half a cell
+        out[i] = [max(boxes[i, 0], free_x.min() - half_x), max(boxes[i, 1], free_y.min() - half_y),
+                  min(boxes[i, 2], free_x.max() + half_x), min(boxes[i, 3], free_y.max() + half_y)]
     return out
 
 
@@ -249,7 +276,8 @@ def match_boxes(a: np.ndarray, b: np.ndarray, min_iou: float, bottom_weight: flo
 
 def refine_boxes(proposals: Boxes2D, detections: Detections, min_iou: float = 0.1,
                  bottom_weight: float = BoxSettings.bottom_weight,
-                 temporal_weight: float = BoxSettings.temporal_weight) -> Boxes2D:
+                 temporal_weight: float = BoxSettings.temporal_weight,
+                 depth_order: bool = BoxSettings.depth_order) -> Boxes2D:
     """Replace each proposal by its Hungarian-matched detection of the same view and frame
     (pairs >= ``min_iou``); a matched proposal is always visible.
 
@@ -269,8 +297,15 @@ def refine_boxes(proposals: Boxes2D, detections: Detections, min_iou: float = 0.
     the cylinder's contact with the ground plane, the best-placed part of the proposal. 0 is plain
     IoU (the official code). On tagging_s01 plain IoU swaps 18 of ~1450 pairs in such views (id
     accuracy 0.988); weights 1.5-6 give 0.992-0.993 at the same mean IoU (docs/boxes.md).
+
+    ``depth_order``: each proposal enters the score (and the gate) by its part that nearer
+    proposals leave visible (:func:`visible_parts`), since a detector boxes what it sees: a person
+    half behind another gets a half-width box, which the amodal proposal matches no better than the
+    nearer person's detection does. Off by default: it lowered id accuracy on every clip measured
+    (tagging_s01 0.9972 -> 0.9888; docs/boxes.md, "Where identities still go wrong").
     """
     box = proposals.proposal.copy()
+    grid = int(proposals.settings.get("occlusion_grid", BoxSettings.occlusion_grid))
     det_score = np.full(proposals.num_rows, np.nan)
     match_iou = np.full(proposals.num_rows, np.nan)
     det_groups: dict[tuple[str, int], np.ndarray] = {}
@@ -293,7 +328,10 @@ def refine_boxes(proposals: Boxes2D, detections: Detections, min_iou: float = 0.
             seen = last.get((view, person))
             if seen is not None and seen[0] == frame_before:
                 previous[j] = seen[1]
-        pi, di, iou = match_boxes(proposals.proposal[prop_rows_arr], detections.box[det_rows].astype(np.float64),
+        compared = proposals.proposal[prop_rows_arr]
+        if depth_order:
+            compared = visible_parts(compared, proposals.depth[prop_rows_arr], grid)
+        pi, di, iou = match_boxes(compared, detections.box[det_rows].astype(np.float64),
                                   min_iou, bottom_weight, previous, temporal_weight)
         rows = prop_rows_arr[pi]
         box[rows] = detections.box[det_rows[di]]
@@ -308,5 +346,5 @@ def refine_boxes(proposals: Boxes2D, detections: Detections, min_iou: float = 0.
         source=np.where(matched, "refined", "proposal").astype(str), matched=matched,
         visible=matched | proposals.visible, detector=detections.source,
         settings={**proposals.settings, "min_iou": float(min_iou), "bottom_weight": float(bottom_weight),
-                  "temporal_weight": float(temporal_weight)},
+                  "temporal_weight": float(temporal_weight), "depth_order": bool(depth_order)},
     )

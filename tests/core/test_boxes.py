@@ -195,3 +195,17 @@ def test_refinement_keeps_a_persons_detection_from_one_frame_to_the_next():
                                         score=np.full(2, 0.9, np.float32), source="unit", simulated=False,
                                         parameters={}))
     np.testing.assert_array_equal(alone.boxes, frame2_dets[::-1])
+
+
+def test_visible_parts_crop_a_box_to_what_nearer_boxes_leave_uncovered():
+    """The far box's left half is behind the near one: its visible part is the right half (to a
+    lattice cell); a box covered whole, and the nearest box, come back unchanged."""
+    from eh_core.boxes import visible_parts
+
+    boxes = np.array([[0.0, 0.0, 60.0, 120.0],  # near, covers x < 60
+                      [0.0, 0.0, 120.0, 120.0],  # far: x 60..120 visible
+                      [10.0, 10.0, 50.0, 110.0]])  # farthest, inside the near box: covered whole
+    out = visible_parts(boxes, np.array([2.0, 5.0, 8.0]), grid=12)
+    np.testing.assert_array_equal(out[0], boxes[0])
+    np.testing.assert_allclose(out[1], [60.0, 0.0, 120.0, 120.0], atol=120 / 12)
+    np.testing.assert_array_equal(out[2], boxes[2])
