@@ -14,6 +14,7 @@ import time
 from pathlib import Path, PurePosixPath
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from eh_core.calibration.alignment import AlignmentError, Similarity, align_device
 from eh_core.calibration.device_alignment import refine_device_alignment
@@ -573,7 +574,17 @@ def solve_camera_poses(manifest_or_capture_dir, config: CameraPosesSettings = Ca
 def solve_camera_poses_with_report(
     manifest_or_capture_dir, config: CameraPosesSettings = CameraPosesSettings()
 ) -> tuple[CameraPoses, SolveReport]:
-    """:func:`solve_camera_poses` plus the figures the asset checks and the benchmark report."""
+    """:func:`solve_camera_poses` plus the figures the asset checks and the benchmark report.
+
+    Runs on one BLAS thread whatever the process's thread settings: the rig BA's cost is flat along
+    the exo cameras' ambiguity (docs/camera-poses.md), so a threaded BLAS's other summation order
+    moved fencing_s02 by 0.015 deg between ``OMP_NUM_THREADS=1`` and 2; with one thread the
+    product is the same under every setting (and the solve was no slower: its products are small)."""
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _solve_with_report(manifest_or_capture_dir, config)
+
+
+def _solve_with_report(manifest_or_capture_dir, config: CameraPosesSettings) -> tuple[CameraPoses, SolveReport]:
     check_settings(config)
     watch = _Stopwatch()
     manifest = _manifest(manifest_or_capture_dir)

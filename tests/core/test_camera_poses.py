@@ -173,3 +173,26 @@ def _fields(product: CameraPoses) -> dict:
     import dataclasses
 
     return {f.name: getattr(product, f.name) for f in dataclasses.fields(product)}
+
+
+def test_the_solve_runs_on_one_blas_thread_whatever_the_process_allows(monkeypatch):
+    """The rig BA's flat valley let threaded BLAS move fencing_s02 by 0.015 deg between thread
+    settings (docs/camera-poses.md): every stage runs inside one BLAS thread, and the process's
+    own setting comes back after."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from eh_core.calibration import solve
+
+    seen = {}
+
+    def stages(manifest_or_capture_dir, config):
+        seen["threads"] = [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+        return "poses", "report"
+
+    monkeypatch.setattr(solve, "_solve_with_report", stages)
+    with threadpool_limits(limits=2, user_api="blas"):
+        before = [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+        assert solve.solve_camera_poses_with_report("any clip") == ("poses", "report")
+        after = [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+    assert seen["threads"] and all(n == 1 for n in seen["threads"])
+    assert after == before
