@@ -162,6 +162,40 @@ def per_clip_markdown(results: dict[str, dict[str, float]]) -> str:
     return "\n".join(lines)
 
 
+def face_checks(clips_root: Path, names: list[str], storage: Path, warn_sigmas: float = 1.5) -> dict[str, dict]:
+    """Partition key -> the gt-free ``camera_poses:wearer_faces_agree`` figures of its stored
+    camera poses (``wearer_faces.face_agreement``): how sharp the check is on clips no choice was
+    made on, beside the camera errors it stands in for."""
+    from eh_assets.cli.annotate_runner import find_clips
+    from eh_assets.defs.io_manager import read_product
+    from eh_core.calibration.wearer_faces import Skeletons, face_agreement
+    from eh_core.camera_poses import STATIC_FRAME
+    from eh_core.capture.estimates import read_keypoints2d
+
+    out = {}
+    for key, folder in find_clips(clips_root, names).items():
+        poses = read_product(storage / "camera_poses" / f"{key}.parquet")
+        exo = sorted({str(v) for v, f in zip(poses.view, poses.frame) if f == STATIC_FRAME})
+        figures = face_agreement(poses, Skeletons.from_keypoints2d(read_keypoints2d(folder), exo))
+        cams = {k.removeprefix("face_error_median_sigmas_"): v for k, v in figures.items()
+                if k.startswith("face_error_median_sigmas_")}
+        worst = max(cams, key=cams.get) if cams else "-"
+        out[key] = {"face_error_median_sigmas": figures["face_error_median_sigmas"],
+                    "worst_camera": worst, "worst_sigmas": cams.get(worst, math.nan),
+                    "warns": bool(cams) and cams[worst] > warn_sigmas}
+    return out
+
+
+def face_markdown(faces: dict[str, dict], results: dict[str, dict[str, float]]) -> str:
+    lines = ["| clip | exo position median (gt) | faces, all cameras | worst camera | its figure | WARN (> 1.5) |",
+             "|---|---:|---:|---|---:|---|"]
+    for key, f in faces.items():
+        lines.append(f"| {key} | {results[key].get('camera_position_error_m_median', math.nan):.4f} | "
+                     f"{f['face_error_median_sigmas']:.3f} | {f['worst_camera']} | {f['worst_sigmas']:.3f} | "
+                     f"{'yes' if f['warns'] else 'no'} |")
+    return "\n".join(lines)
+
+
 def run(n: int, frames: int, size: str, work: Path, draw_seed: int = 2026, fresh: bool = False) -> dict:
     """Synthesize, annotate and evaluate ``n`` drawn clips; print the per-clip specs, the table and
     the barred keys per clip; write ``work/results.json``. Returns {"specs", "results", "table"}."""
@@ -186,6 +220,10 @@ def run(n: int, frames: int, size: str, work: Path, draw_seed: int = 2026, fresh
     print(markdown(rows))
     print()
     print(per_clip_markdown(results))
-    out = {"specs": [dataclasses.asdict(s) for s in specs], "results": results, "table": rows, "environment": env}
+    faces = face_checks(clips_root, names, storage)
+    print()
+    print(face_markdown(faces, results))
+    out = {"specs": [dataclasses.asdict(s) for s in specs], "results": results, "table": rows, "environment": env,
+           "face_checks": faces}
     (work / "results.json").write_text(json.dumps(out, indent=1, default=str))
     return out
