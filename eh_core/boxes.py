@@ -123,23 +123,30 @@ def project_box(points_px: np.ndarray, width: int, height: int) -> tuple[np.ndar
     return box, inside
 
 
+def _lattice_covered(boxes: np.ndarray, depth: np.ndarray, i: int, grid: int):
+    """(px, py, covered) of box ``i``'s ``grid x grid`` lattice (cell centres, (grid^2,) each) and
+    whether a nearer box covers each point; None when no box is nearer."""
+    nearer = boxes[depth < depth[i]]
+    if len(nearer) == 0:
+        return None
+    t = (np.arange(grid) + 0.5) / grid
+    x = boxes[i, 0] + t * (boxes[i, 2] - boxes[i, 0])
+    y = boxes[i, 1] + t * (boxes[i, 3] - boxes[i, 1])
+    px, py = (a.ravel() for a in np.meshgrid(x, y))
+    covered = ((px[:, None] >= nearer[None, :, 0]) & (px[:, None] <= nearer[None, :, 2])
+               & (py[:, None] >= nearer[None, :, 1]) & (py[:, None] <= nearer[None, :, 3])).any(axis=1)
+    return px, py, covered
+
+
 def occlusion_ratios(boxes: np.ndarray, depth: np.ndarray, grid: int = 12) -> np.ndarray:
     """(K, 4) boxes of one image, (K,) depths -> (K,) fraction of each box covered by the union of
     the nearer boxes (sampled on a ``grid x grid`` lattice of each box; exact areas of a union of
     rectangles are not worth writing by hand for a 1/grid^2 resolution)."""
-    k = len(boxes)
-    out = np.zeros(k)
-    t = (np.arange(grid) + 0.5) / grid
-    for i in range(k):
-        nearer = boxes[depth < depth[i]]
-        if len(nearer) == 0:
-            continue
-        x = boxes[i, 0] + t * (boxes[i, 2] - boxes[i, 0])
-        y = boxes[i, 1] + t * (boxes[i, 3] - boxes[i, 1])
-        px, py = (a.ravel() for a in np.meshgrid(x, y))
-        inside = ((px[:, None] >= nearer[None, :, 0]) & (px[:, None] <= nearer[None, :, 2])
-                  & (py[:, None] >= nearer[None, :, 1]) & (py[:, None] <= nearer[None, :, 3]))
-        out[i] = inside.any(axis=1).mean()
+    out = np.zeros(len(boxes))
+    for i in range(len(boxes)):
+        lattice = _lattice_covered(boxes, depth, i, grid)
+        if lattice is not None:
+            out[i] = lattice[2].mean()
     return out
 
 
@@ -150,18 +157,11 @@ def visible_parts(boxes: np.ndarray, depth: np.ndarray, grid: int = 12) -> np.nd
     partly behind another as that visible part (its box is modal), so this, not the amodal
     proposal, is what its detection should be compared with."""
     out = np.asarray(boxes, dtype=np.float64).copy()
-    t = (np.arange(grid) + 0.5) / grid
     for i in range(len(out)):
-        nearer = boxes[depth < depth[i]]
-        if len(nearer) == 0:
+        lattice = _lattice_covered(boxes, depth, i, grid)
+        if lattice is None or lattice[2].all() or not lattice[2].any():
             continue
-        x = boxes[i, 0] + t * (boxes[i, 2] - boxes[i, 0])
-        y = boxes[i, 1] + t * (boxes[i, 3] - boxes[i, 1])
-        px, py = (a.ravel() for a in np.meshgrid(x, y))
-        covered = ((px[:, None] >= nearer[None, :, 0]) & (px[:, None] <= nearer[None, :, 2])
-                   & (py[:, None] >= nearer[None, :, 1]) & (py[:, None] <= nearer[None, :, 3])).any(axis=1)
-        if covered.all() or not covered.any():
-            continue
+        px, py, covered = lattice
         half_x, half_y = (boxes[i, 2] - boxes[i, 0]) / (2 * grid), (boxes[i, 3] - boxes[i, 1]) / (2 * grid)
         free_x, free_y = px[~covered], py[~covered]  # lattice points are cell centres: extend by half a cell
         out[i] = [max(boxes[i, 0], free_x.min() - half_x), max(boxes[i, 1], free_y.min() - half_y),
