@@ -36,6 +36,8 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from scipy.optimize import least_squares, linear_sum_assignment
 
+from eh_core.calibration.alignment import Similarity
+from eh_core.camera_poses import STATIC_FRAME
 from eh_core.cameras.colmap_lens import ColmapLens
 
 FACE_KEYPOINTS = (0, 1, 2, 3, 4)  # COCO-17: nose, left eye, right eye, left ear, right ear
@@ -223,13 +225,11 @@ def face_agreement(poses, skeletons: Skeletons, settings: WearerFacesSettings = 
     expected error: 1.18 at the noise level (the median of a unit 2D Gaussian's norm, sqrt(2 ln
     2)), larger when the exo cameras sit off the wearers' trajectories; ``face_observations``; and
     per exo camera ``face_error_median_sigmas_<cam>``. NaN figures with no association."""
-    from eh_core.camera_poses import STATIC_FRAME  # the product module imports calibration: not at import time
-
     cameras = {}
     for i in np.flatnonzero(poses.frame == STATIC_FRAME):
         lens = ColmapLens(str(poses.model[i]), int(poses.width[i]), int(poses.height[i]), poses.params[i])
         cameras[str(poses.view[i])] = ExoCamera(np.linalg.inv(poses.T_world_cam[i]), lens)
-    identity = _Identity()
+    identity = Similarity.identity()  # a product's RGB poses are in its world already
     devices = {}
     for d in poses.devices:
         rows = np.flatnonzero(poses.view == f"{d}/rgb")
@@ -254,10 +254,3 @@ def face_agreement(poses, skeletons: Skeletons, settings: WearerFacesSettings = 
     return {"face_error_median_sigmas": float(np.median(errors)), "face_observations": int(len(errors)),
             **{f"face_error_median_sigmas_{c}": float(np.median(errors[cams == c])) for c in sorted(set(cams))}}
 
-
-class _Identity:
-    """The identity similarity (a product's RGB poses are already in its world)."""
-
-    @staticmethod
-    def apply(points: np.ndarray) -> np.ndarray:
-        return points
