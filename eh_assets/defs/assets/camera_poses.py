@@ -167,7 +167,7 @@ _SPECS = [
 ]
 
 
-@clip_asset(code_version="2", kinds={"pycolmap"}, check_specs=_SPECS, retry_policy=HEAVY_RETRY)
+@clip_asset(code_version="3", kinds={"pycolmap"}, check_specs=_SPECS, retry_policy=HEAVY_RETRY)  # 3: one BLAS thread (the same product under every thread setting), the wearer-faces check
 def camera_poses(context: dg.AssetExecutionContext, config: CameraPosesConfig, clip_manifest: ClipManifest):
     """Exo cameras by pycolmap SfM (exo frames + a subsample of ego RGB, known intrinsics held
     fixed), each Aria device's VIO aligned into it by RANSAC Umeyama, the world in the first
