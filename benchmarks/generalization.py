@@ -168,7 +168,7 @@ def face_checks(clips_root: Path, names: list[str], storage: Path, warn_sigmas: 
     made on, beside the camera errors it stands in for."""
     from eh_assets.cli.annotate_runner import find_clips
     from eh_assets.defs.io_manager import read_product
-    from eh_core.calibration.wearer_faces import Skeletons, face_agreement
+    from eh_core.calibration.wearer_faces import Skeletons, face_agreement, per_camera
     from eh_core.camera_poses import STATIC_FRAME
     from eh_core.capture.estimates import read_keypoints2d
 
@@ -177,8 +177,7 @@ def face_checks(clips_root: Path, names: list[str], storage: Path, warn_sigmas: 
         poses = read_product(storage / "camera_poses" / f"{key}.parquet")
         exo = sorted({str(v) for v, f in zip(poses.view, poses.frame) if f == STATIC_FRAME})
         figures = face_agreement(poses, Skeletons.from_keypoints2d(read_keypoints2d(folder), exo))
-        cams = {k.removeprefix("face_error_median_sigmas_"): v for k, v in figures.items()
-                if k.startswith("face_error_median_sigmas_")}
+        cams = per_camera(figures)
         worst = max(cams, key=cams.get) if cams else "-"
         out[key] = {"face_error_median_sigmas": figures["face_error_median_sigmas"],
                     "worst_camera": worst, "worst_sigmas": cams.get(worst, math.nan),

@@ -458,8 +458,9 @@ def _with_floor_points(solution: RigSolution, recon: Reconstruction, exo_obs: di
                                 gate_px=config.ego_refine_gate_px, gravity_metric=config.ba_gravity_metric_vio,
                                 max_nfev=config.ba_ring_max_nfev, analytic_jacobian=config.ba_analytic_jacobian,
                                 faces=faces, face_offsets=offsets, face_gate_sigmas=WearerFacesSettings().gate_sigmas)
-    face_figures["faces_used"] = refined.num_observations.get("faces", 0)
-    face_figures["faces_rms_sigmas"] = refined.rms_px.get("faces", float("nan"))
+    if faces:  # figures of the faces only where they entered the BA
+        face_figures["faces_used"] = refined.num_observations["faces"]
+        face_figures["faces_rms_sigmas"] = refined.rms_px["faces"]
     return dataclasses.replace(refined, points=refined.points[:n0]), {**found.figures, **face_figures}
 
 

@@ -31,6 +31,7 @@ pixel); the observations are COLMAP's (+0.5), as every rig BA observation.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -92,6 +93,11 @@ class ExoCamera:
     T_cam_world: np.ndarray
     lens: ColmapLens
 
+    @functools.cached_property
+    def model(self):
+        """The lens as a projecting camera model, built once (projections run per frame and per fit step)."""
+        return self.lens.camera()
+
 
 @dataclasses.dataclass(frozen=True)
 class Skeletons:
@@ -125,9 +131,20 @@ def face_points(T_vio_rgb: np.ndarray, S_world_vio, offsets: np.ndarray) -> np.n
 def _project(camera: ExoCamera, X: np.ndarray) -> np.ndarray:
     """(N, 2) project's pixels of world points (N, 3); NaN behind the camera or off the lens."""
     Xc = X @ camera.T_cam_world[:3, :3].T + camera.T_cam_world[:3, 3]
-    uv = camera.lens.camera().project(Xc)
+    uv = camera.model.project(Xc)
     uv[Xc[:, 2] <= 0.05] = np.nan
     return uv
+
+
+def _reprojection_errors(observations: FaceObservations, cameras: Mapping[str, ExoCamera],
+                         X: np.ndarray) -> np.ndarray:
+    """(K, 2) px: each observation's world point ``X`` (K, 3) projected into its camera, minus the
+    observed keypoint (COLMAP pixels, hence the 0.5); NaN where the point left the lens."""
+    r = np.empty((len(observations), 2))
+    for c in np.unique(observations.cameras):
+        idx = observations.cameras == c
+        r[idx] = _project(cameras[c], X[idx]) - (observations.uv[idx] - 0.5)
+    return r
 
 
 def expected_error_px(box: np.ndarray, settings: WearerFacesSettings) -> np.ndarray:
@@ -153,6 +170,7 @@ def associate(skeletons: Skeletons, cameras: Mapping[str, ExoCamera], devices: M
         anchors[d] = face_points(T_vio_rgb, S, offsets).mean(axis=1)
     sigma_all = expected_error_px(skeletons.box, settings)
     for cam, camera in cameras.items():
+        glasses = {d: _project(camera, anchors[d]) for d in names}  # (T, 2) per device, every frame at once
         rows_cam = np.flatnonzero(skeletons.view == cam)
         for frame in np.unique(skeletons.frame[rows_cam]):
             rows = rows_cam[skeletons.frame[rows_cam] == frame]
@@ -166,7 +184,7 @@ def associate(skeletons: Skeletons, cameras: Mapping[str, ExoCamera], devices: M
                 continue
             centre = np.array([face[i, confident[i], :2].mean(axis=0) if usable[i] else [np.nan, np.nan]
                                for i in range(len(rows))])
-            projected = np.stack([_project(camera, anchors[d][frame_row[d][int(frame)]][None])[0] for d in present])
+            projected = np.stack([glasses[d][frame_row[d][int(frame)]] for d in present])
             distance = np.linalg.norm(centre[:, None, :] - projected[None, :, :], axis=2)  # (skeletons, wearers)
             cost = np.where(np.isfinite(distance), distance, 1e9)
             for i, j in zip(*linear_sum_assignment(cost)):
@@ -198,17 +216,13 @@ def fit_offsets(observations: FaceObservations, cameras: Mapping[str, ExoCamera]
     fit of the whitened reprojection errors from ``initial`` (5, 3). Keypoints never seen keep
     their initial offset."""
     offsets = np.asarray(initial, dtype=np.float64).copy()
-    by_camera = {c: np.flatnonzero(observations.cameras == c) for c in np.unique(observations.cameras)}
     seen = np.unique(observations.keypoints)
 
     def residuals(x):
         o = offsets.copy()
         o[seen] = x.reshape(-1, 3)
         X = face_points(T_vio_rgb, S_world_vio, o)[observations.frame_rows, observations.keypoints]
-        r = np.empty((len(observations), 2))
-        for c, idx in by_camera.items():
-            r[idx] = _project(cameras[c], X[idx]) - (observations.uv[idx] - 0.5)
-        r /= observations.sigma_px[:, None]
+        r = _reprojection_errors(observations, cameras, X) / observations.sigma_px[:, None]
         return np.where(np.isfinite(r), r, 1e3).ravel()
 
     fit = least_squares(residuals, offsets[seen].ravel(), loss="soft_l1", f_scale=3.0, method="trf", max_nfev=50)
@@ -241,16 +255,20 @@ def face_agreement(poses, skeletons: Skeletons, settings: WearerFacesSettings = 
     for d, o in found.items():
         offsets = fit_offsets(o, cameras, devices[d][1], identity, np.zeros((5, 3)))
         X = face_points(devices[d][1], identity, offsets)[o.frame_rows, o.keypoints]
-        r = np.empty((len(o), 2))
-        for c in np.unique(o.cameras):
-            idx = o.cameras == c
-            r[idx] = _project(cameras[c], X[idx]) - (o.uv[idx] - 0.5)
-        errors.append(np.linalg.norm(r, axis=1) / o.sigma_px)
+        errors.append(np.linalg.norm(_reprojection_errors(o, cameras, X), axis=1) / o.sigma_px)
         cams.append(o.cameras)
     if not errors:
         return {"face_error_median_sigmas": float("nan"), "face_observations": 0}
     errors, cams = np.concatenate(errors), np.concatenate(cams)
     errors = np.where(np.isfinite(errors), errors, np.inf)
     return {"face_error_median_sigmas": float(np.median(errors)), "face_observations": int(len(errors)),
-            **{f"face_error_median_sigmas_{c}": float(np.median(errors[cams == c])) for c in sorted(set(cams))}}
+            **{f"{PER_CAMERA_PREFIX}{c}": float(np.median(errors[cams == c])) for c in sorted(set(cams))}}
+
+
+PER_CAMERA_PREFIX = "face_error_median_sigmas_"
+
+
+def per_camera(figures: dict) -> dict[str, float]:
+    """camera -> its median face error of :func:`face_agreement`'s ``figures``."""
+    return {k.removeprefix(PER_CAMERA_PREFIX): v for k, v in figures.items() if k.startswith(PER_CAMERA_PREFIX)}
 

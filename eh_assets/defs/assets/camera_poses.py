@@ -18,6 +18,7 @@ from eh_assets.defs.metadata import markdown_table
 from eh_core.calibration.settings import CameraPosesSettings
 from eh_core.calibration.known import SOURCE as KNOWN_CALIBRATION
 from eh_core.calibration.solve import device_scale_inconsistency_m, solve_camera_poses_with_report
+from eh_core.calibration.wearer_faces import per_camera
 from eh_core.camera_poses import CameraPoses
 from eh_core.capture import ClipManifest
 from eh_core.human_limits import HEAD_HEIGHT_MAX_M, HEAD_HEIGHT_MIN_M
@@ -258,20 +259,19 @@ def wearer_faces_check(report, warn_sigmas: float) -> dg.AssetCheckResult:
     (``eh_core.calibration.wearer_faces.face_agreement``): a gt-free, per-camera sign of a camera
     off the wearers' VIO trajectories. Not measured without ``estimates/keypoints2d.parquet``."""
     figures = report.face_agreement
-    per_camera = {k.removeprefix("face_error_median_sigmas_"): v for k, v in figures.items()
-                  if k.startswith("face_error_median_sigmas_")}
-    if not per_camera:
+    cameras = per_camera(figures)
+    if not cameras:
         return not_measured(CHECK_WEARER_FACES, "no face keypoints of the wearers in the exo views "
                             "(estimates/keypoints2d.parquet)", asset_key=ASSET)
-    worst = max(per_camera, key=per_camera.get)
+    worst = max(cameras, key=cameras.get)
     return bar_check(
-        CHECK_WEARER_FACES, Bar("face_error_median_sigmas_worst", _num(per_camera[worst]), "<=", warn_sigmas),
+        CHECK_WEARER_FACES, Bar("face_error_median_sigmas_worst", _num(cameras[worst]), "<=", warn_sigmas),
         asset_key=ASSET, severity=dg.AssetCheckSeverity.WARN,
-        description=f"{worst}: the wearers' faces {per_camera[worst]:.2f} expected errors off (median); "
+        description=f"{worst}: the wearers' faces {cameras[worst]:.2f} expected errors off (median); "
                     f"all cameras {figures['face_error_median_sigmas']:.2f}",
         metadata={"face_observations": int(figures["face_observations"]),
                   "face_error_median_sigmas": _num(figures["face_error_median_sigmas"]),
-                  **{f"{c}_face_error_median_sigmas": _num(v) for c, v in per_camera.items()}})
+                  **{f"{c}_face_error_median_sigmas": _num(v) for c, v in cameras.items()}})
 
 
 def _alignment_files_check(report) -> dg.AssetCheckResult:
