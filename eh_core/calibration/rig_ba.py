@@ -386,12 +386,8 @@ def jacobian(x: np.ndarray, layout: RigLayout, data: RigData, S_held: Similarity
     cams, dof = layout.cameras, layout.dof
     values = []  # per block of _column_blocks, (K, 2, k) in its column order
     for i, c in enumerate(cams):
-        o = data.exo[c]
-        R, Xw = poses[c][:3, :3], X[o.point_rows]
-        Xc = Xw @ R.T + poses[c][:3, 3]
-        P = _projection_jacobian(data.exo_lens[c], Xc)
-        d_r = -np.einsum("ij,njk->nik", R, _skew(Xw)) @ _right_jacobian(x[6 * i:6 * i + 3])
-        values.append(np.concatenate([P @ d_r, P, P @ R], axis=2))  # rotvec, t, point
+        d_pose, d_point = _exo_jacobian(data.exo_lens[c], poses[c], X[data.exo[c].point_rows], x[6 * i:6 * i + 3])
+        values.append(np.concatenate([d_pose, d_point], axis=2))  # rotvec, t, point
     for j, d in enumerate(layout.devices):
         o = data.devices[d][1]
         S = sims[d]
@@ -422,6 +418,17 @@ def jacobian(x: np.ndarray, layout: RigLayout, data: RigData, S_held: Similarity
     return _assemble(layout, _column_blocks(layout, data), values)
 
 
+def _exo_jacobian(lens: CameraModel, T_cam_world: np.ndarray, Xw: np.ndarray,
+                  rotvec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """((K, 2, 6), (K, 2, 3)): d pixel / d the exo camera's pose (rotation vector ``rotvec``, then
+    translation) and / d the world points ``Xw`` (K, 3) it sees. ``Xc = R(r) X + t``: d/dX = R,
+    d/dt = I, d/dr = -R [X]x J_r(r)."""
+    R = T_cam_world[:3, :3]
+    P = _projection_jacobian(lens, Xw @ R.T + T_cam_world[:3, 3])
+    d_r = -np.einsum("ij,njk->nik", R, _skew(Xw)) @ _right_jacobian(rotvec)
+    return np.concatenate([P @ d_r, P], axis=2), P @ R
+
+
 def _face_jacobian(d: str, offsets: np.ndarray, x: np.ndarray, layout: RigLayout, data: RigData, poses: dict,
                    S: Similarity) -> np.ndarray:
     """(K, 2, k) device ``d``'s face residuals' Jacobian in :func:`_column_blocks`' column order:
@@ -434,12 +441,7 @@ def _face_jacobian(d: str, offsets: np.ndarray, x: np.ndarray, layout: RigLayout
     P_world = np.empty((len(o), 2, 3))  # d pixel / d world point
     d_cam = np.empty((len(o), 2, 6))
     for i, idx in data.face_blocks[d]:
-        R = poses[cams[i]][:3, :3]
-        Xc = X[idx] @ R.T + poses[cams[i]][:3, 3]
-        P = _projection_jacobian(data.exo_lens[cams[i]], Xc)
-        d_r = -np.einsum("ij,njk->nik", R, _skew(X[idx])) @ _right_jacobian(x[6 * i:6 * i + 3])
-        d_cam[idx] = np.concatenate([P @ d_r, P], axis=2)
-        P_world[idx] = P @ R
+        d_cam[idx], P_world[idx] = _exo_jacobian(data.exo_lens[cams[i]], poses[cams[i]], X[idx], x[6 * i:6 * i + 3])
     T = data.devices[d][0][o.frame_rows]
     d_offset = P_world @ (S.scale * S.R) @ T[:, :3, :3]
     parts = [d_cam]
