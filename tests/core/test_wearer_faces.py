@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -135,10 +137,10 @@ def test_faces_fix_the_exo_ambiguity_of_points_at_one_depth():
         start = np.eye(4)
         start[:3, :3], start[:3, 3] = R_cam_world, -R_cam_world @ centre
         exo_init[c] = start
-    far = {c: rig_ba.Observations(o.lens, o.point_rows, o.uv) for c, o in exo_obs.items()}
-    depth = {c: (points[o.point_rows] @ exo[c][:3, :3].T + exo[c][:3, 3])[:, 2] for c, o in exo_obs.items()}
-    for c, o in far.items():  # keep each camera's farthest third of its points only: one depth band
-        keep = depth[c] > np.quantile(depth[c], 0.67)
+    far = {}
+    for c, o in exo_obs.items():  # keep each camera's farthest third of its points only: one depth band
+        depth = (points[o.point_rows] @ exo[c][:3, :3].T + exo[c][:3, 3])[:, 2]
+        keep = depth > np.quantile(depth, 0.67)
         far[c] = rig_ba.Observations(o.lens, o.point_rows[keep], o.uv[keep])
     faces, _ = _faces(exo, devices, S_true, seed=5)
     S_init = {d: S_true[d] for d in devices}
@@ -178,8 +180,6 @@ def test_face_agreement_is_at_the_noise_level_for_gt_and_names_a_slid_camera():
     T[:3, :3] = T[:3, :3] @ Rotation.from_rotvec([0.0, -0.05 / 5.0, 0.0]).as_matrix()
     slid = gt.T_world_cam.copy()
     slid[i] = T
-    import dataclasses
-
     moved = face_agreement(dataclasses.replace(gt, T_world_cam=slid), skeletons)
     assert moved["face_error_median_sigmas_cam03"] > 1.5, moved
     assert all(moved[f"face_error_median_sigmas_{c}"] < 1.35 for c in exo if c != "cam03"), moved
