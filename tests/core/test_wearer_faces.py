@@ -160,7 +160,7 @@ def test_faces_fix_the_exo_ambiguity_of_points_at_one_depth():
 
 def test_face_agreement_is_at_the_noise_level_for_gt_and_names_a_slid_camera():
     """``face_agreement`` on the sample clip (tagging_s01, its shipped keypoints): gt poses give
-    1.18-1.27 expected errors per camera (1.18 is a unit 2D Gaussian's median norm); cam03 slid
+    1.15-1.23 expected errors per camera (1.18 is a unit 2D Gaussian's median norm); cam03 slid
     5 cm along its image x (and turned to keep the scene 5 m away in place, the ambiguity the
     check is for) reads above the asset's 1.5 bar, the other cameras stay below it."""
     from eh_core.camera_poses import STATIC_FRAME, camera_poses_from_ground_truth
