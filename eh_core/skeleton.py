@@ -17,6 +17,26 @@ from eh_core.realdata.skeletons import COCO17
 NUM_JOINTS = len(COCO17)
 _J = {name: i for i, name in enumerate(COCO17)}
 
+# Index of each COCO-17 joint's mirror image (nose stays, left_eye <-> right_eye, ...).
+COCO_FLIP = np.array([0, 2, 1, 4, 3, 6, 5, 8, 7, 10, 9, 12, 11, 14, 13, 16, 15])
+
+# cocoapi's per-keypoint `sigmas` (the OKS constants as its COCOeval writes them), COCO-17 order.
+COCO_OKS_K = np.array([0.26, 0.25, 0.25, 0.35, 0.35, 0.79, 0.79, 0.72, 0.72, 0.62, 0.62, 1.07, 1.07,
+                       0.87, 0.87, 0.89, 0.89]) / 10.0
+# A top-down estimator's error as a fraction of k_j * sqrt(box area): 0.5 gives an expected OKS of
+# exp(-0.5^2) = 0.78 per visible keypoint, an HRNet-W32-class estimator on COCO (AP 0.74-0.76).
+HRNET_CLASS_NOISE_SCALE = 0.5
+
+
+def expected_keypoint_error_px(boxes: np.ndarray, noise_scale: float = HRNET_CLASS_NOISE_SCALE) -> np.ndarray:
+    """(N, 17) expected error (pixels, per axis) of each COCO-17 keypoint a top-down estimator finds
+    in boxes (N, 4) ``x0, y0, x1, y1``: ``noise_scale * k_j * sqrt(box area)``. OKS normalises a
+    keypoint's error by the same scale, which is why an estimator's pixel error grows with the
+    person's image size: in metres it is about the same near and far."""
+    boxes = np.asarray(boxes, dtype=float).reshape(-1, 4)
+    area = np.clip(boxes[:, 2] - boxes[:, 0], 1.0, None) * np.clip(boxes[:, 3] - boxes[:, 1], 1.0, None)
+    return noise_scale * COCO_OKS_K[None, :] * np.sqrt(area)[:, None]
+
 # name -> (joint a, joint b), COCO-17 indices.
 COCO17_LIMBS: dict[str, tuple[int, int]] = {
     name: (_J[a], _J[b])

@@ -40,9 +40,9 @@ from scipy.optimize import least_squares, linear_sum_assignment
 from eh_core.calibration.alignment import Similarity
 from eh_core.camera_poses import STATIC_FRAME
 from eh_core.cameras.colmap_lens import ColmapLens
+from eh_core.skeleton import expected_keypoint_error_px
 
 FACE_KEYPOINTS = (0, 1, 2, 3, 4)  # COCO-17: nose, left eye, right eye, left ear, right ear
-FACE_OKS_K = np.array([0.026, 0.025, 0.025, 0.035, 0.035])  # cocoapi's sigmas of those keypoints
 SIFT_SIGMA_PX = 0.3  # the rig BA's SIFT observations' rms on the sample clips (0.29 px)
 
 
@@ -149,8 +149,7 @@ def _reprojection_errors(observations: FaceObservations, cameras: Mapping[str, E
 
 def expected_error_px(box: np.ndarray, settings: WearerFacesSettings) -> np.ndarray:
     """(N, 5) expected error of each face keypoint of boxes (N, 4): ``noise_scale * k_j * sqrt(area)``."""
-    area = np.clip(box[:, 2] - box[:, 0], 1.0, None) * np.clip(box[:, 3] - box[:, 1], 1.0, None)
-    return settings.noise_scale * FACE_OKS_K[None, :] * np.sqrt(area)[:, None]
+    return expected_keypoint_error_px(box, settings.noise_scale)[:, list(FACE_KEYPOINTS)]
 
 
 def associate(skeletons: Skeletons, cameras: Mapping[str, ExoCamera], devices: Mapping[str, tuple],

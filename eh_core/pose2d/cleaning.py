@@ -17,10 +17,7 @@ import dataclasses
 
 import numpy as np
 
-# COCO keypoint OKS constants (cocoapi sigmas), COCO-17 order.
-COCO_SIGMAS = np.array(
-    [0.26, 0.25, 0.25, 0.35, 0.35, 0.79, 0.79, 0.72, 0.72, 0.62, 0.62, 1.07, 1.07, 0.87, 0.87, 0.89, 0.89]
-) / 10.0
+from eh_core.skeleton import COCO_OKS_K as COCO_SIGMAS  # cocoapi's sigmas, COCO-17 order
 
 KEPT = ""
 NO_ESTIMATE = "no_estimate"

@@ -34,9 +34,8 @@ import numpy as np
 
 from eh_core.capture.manifest import ClipManifest
 from eh_core.pose2d.interface import estimate_clip
+from eh_core.skeleton import COCO_FLIP
 
-# COCO-17 mirror image of each joint (nose stays, left_eye <-> right_eye, ...).
-COCO_FLIP = np.array([0, 2, 1, 4, 3, 6, 5, 8, 7, 10, 9, 12, 11, 14, 13, 16, 15])
 IMAGENET_MEAN_RGB = (123.675, 116.28, 103.53)
 IMAGENET_STD_RGB = (58.395, 57.12, 57.375)
 

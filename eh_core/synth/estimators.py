@@ -47,13 +47,8 @@ import numpy as np
 from eh_core.capture.estimates import Detections, Keypoints2D
 from eh_core.capture.groundtruth import GTBoxes2D, GTJoints2D
 
-# COCO keypoint OKS constants (cocoapi: sigmas = [.26, .25, ...] / 10), COCO-17 order.
-COCO_SIGMAS = np.array(
-    [0.26, 0.25, 0.25, 0.35, 0.35, 0.79, 0.79, 0.72, 0.72, 0.62, 0.62, 1.07, 1.07, 0.87, 0.87,
-     0.89, 0.89]
-) / 10.0
-# Index of each joint's mirror image (COCO-17: nose stays, left_eye <-> right_eye, ...).
-COCO_FLIP = np.array([0, 2, 1, 4, 3, 6, 5, 8, 7, 10, 9, 12, 11, 14, 13, 16, 15])
+from eh_core.skeleton import COCO_FLIP
+from eh_core.skeleton import COCO_OKS_K as COCO_SIGMAS  # cocoapi's sigmas, COCO-17 order
 
 
 @dataclasses.dataclass(frozen=True)
