@@ -39,6 +39,16 @@ over the C cameras or over camera pairs. The steps:
    when they change); ``reprojection_error_px`` is its mean over the inlier views.
 
 Points with fewer than ``min_views`` inlier views are invalid; their ``points3d`` are NaN.
+
+**Noise.** A pixel is not worth the same in every view: a top-down 2D estimator errs in
+proportion to the person's image size (COCO's OKS is built on it), so a camera 2 m from a person
+errs 3x more pixels than one at 6 m, for the same error in metres. Given ``noise_px`` (C, N), each
+observation's expected error, step 4 divides the rows of its linearised projection by it (the
+residual in units of its own error, Huber scale ``huber_delta_sigmas``: the maximum-likelihood
+point under Gaussian 2D noise of those scales), ``inlier_threshold_sigmas`` bounds each view's
+inlier error by that many of its errors as well as by the pixel threshold (MSAC scores in the
+same units), and ``uncertainty`` reports ``sqrt(trace(H^-1))``, the first-order 3D error of each
+point from its inlier views' noise (H: the whitened Gauss-Newton matrix).
 """
 
 from __future__ import annotations
@@ -63,6 +73,8 @@ DEFAULT_INLIER_THRESHOLD_PX = 20.0
 # people a few hundred pixels tall (HRNet's joint error on Shelf is a few pixels), so inliers are
 # fitted by least squares and the occasional bad inlier pulls linearly, not quadratically.
 DEFAULT_HUBER_DELTA_PX = 3.0
+# The same in units of each observation's expected error, when ``noise_px`` gives it.
+DEFAULT_HUBER_DELTA_SIGMAS = 2.0
 # Exhaustive RANSAC over camera pairs up to 20 cameras (190 pairs); beyond, this many are sampled.
 MAX_EXHAUSTIVE_PAIRS = 190
 _JACOBIAN_STEP_RAD = 1e-5
@@ -80,12 +92,17 @@ class TriangulationResult:
     inliers: (C, N) bool, views whose observation reprojects within the inlier threshold.
     reprojection_error_px: (N,) mean pixel error over the inlier views (own camera model); NaN
         where not valid.
+    uncertainty: (N,) first-order error of each point, ``sqrt(trace(H^-1))`` of the refinement's
+        Gauss-Newton matrix over its inlier views at the solution (confidence and Huber weights
+        included): metres of 3D error when ``noise_px`` gave the views' expected errors, metres
+        per pixel of 2D error otherwise; NaN where not valid.
     """
 
     points3d: np.ndarray
     valid: np.ndarray
     inliers: np.ndarray
     reprojection_error_px: np.ndarray
+    uncertainty: np.ndarray
 
 
 def triangulate(
@@ -101,6 +118,9 @@ def triangulate(
     max_pairs: int = MAX_EXHAUSTIVE_PAIRS,
     seed: int = 0,
     chunk_size: int = 16384,
+    noise_px: np.ndarray | None = None,
+    huber_delta_sigmas: float = DEFAULT_HUBER_DELTA_SIGMAS,
+    inlier_threshold_sigmas: float | None = None,
 ) -> TriangulationResult:
     """Triangulate N points seen by C cameras, robust to outlier views.
 
@@ -116,8 +136,21 @@ def triangulate(
     huber_delta_px: Huber scale of the refinement, pixels; ``refine_iterations`` Gauss-Newton steps.
     max_pairs: camera pairs tried exhaustively up to this many; sampled (``seed``) beyond.
     chunk_size: points processed at once (bounds memory at about C * chunk_size * 200 bytes).
+    noise_px: (C, N) expected 2D error of each observation (pixels, per axis), e.g. a top-down
+        estimator's, which grows with the person's box (``eh_core.skeleton.expected_keypoint_error_px``);
+        None: every view alike. Given, the refinement (step 4) fits each residual in units of its
+        own expected error, Huber scale ``huber_delta_sigmas``, instead of in pixels
+        (``huber_delta_px``): a near view's pixels are worth less than a far view's (module doc,
+        "Noise").
+    inlier_threshold_sigmas: with ``noise_px``, a view is an inlier only if its error is also
+        within this many of its expected errors (RANSAC scores in the same units); None: the
+        pixel threshold alone.
     """
     points2d, conf = _check_inputs(points2d, cameras, conf, method, inlier_threshold_px, min_views)
+    noise = _check_noise(noise_px, conf.shape)
+    if inlier_threshold_sigmas is not None and not (noise is not None and inlier_threshold_sigmas > 0):
+        raise ValueError("triangulate: inlier_threshold_sigmas needs noise_px and must be > 0, "
+                         f"got {inlier_threshold_sigmas}")
     num_cameras, num_points = conf.shape
     poses = np.stack([_rigid_transform(cam, c) for c, cam in enumerate(cameras)])  # (C, 4, 4)
     pairs = _camera_pairs(num_cameras, max_pairs, seed) if method == "ransac" else None
@@ -126,18 +159,19 @@ def triangulate(
     valid = np.zeros(num_points, bool)
     inliers = np.zeros((num_cameras, num_points), bool)
     error = np.full(num_points, np.nan)
+    uncertainty = np.full(num_points, np.nan)
     # One BLAS thread: the products here are tiny ((n, 3) @ (3, 4), stacks of 3x3), where BLAS
     # threads only add overhead, and they would oversubscribe shared cores.
     with threadpool_limits(limits=1, user_api="blas"):
         for start in range(0, num_points, max(1, int(chunk_size))):
             sl = slice(start, min(start + int(chunk_size), num_points))
-            views = _ViewSet.build(points2d[:, sl], conf[:, sl], cameras, poses)
-            out = _triangulate_views(
-                views, cameras, pairs, float(inlier_threshold_px), int(min_views),
-                float(huber_delta_px), int(refine_iterations),
-            )
-            points3d[sl], valid[sl], inliers[:, sl], error[sl] = out
-    return TriangulationResult(points3d, valid, inliers, error)
+            views = _ViewSet.build(points2d[:, sl], conf[:, sl], cameras, poses,
+                                   None if noise is None else noise[:, sl])
+            delta = float(huber_delta_px) if noise is None else float(huber_delta_sigmas)
+            gate = _Gate(float(inlier_threshold_px), inlier_threshold_sigmas, views)
+            out = _triangulate_views(views, cameras, pairs, gate, int(min_views), delta, int(refine_iterations))
+            points3d[sl], valid[sl], inliers[:, sl], error[sl], uncertainty[sl] = out
+    return TriangulationResult(points3d, valid, inliers, error, uncertainty)
 
 
 # --------------------------------------------------------------------------------------- inputs
@@ -165,6 +199,16 @@ def _check_inputs(points2d, cameras, conf, method, threshold, min_views):
     return points2d, np.where(observed, conf, 0.0)
 
 
+def _check_noise(noise_px, shape) -> np.ndarray | None:
+    if noise_px is None:
+        return None
+    noise = np.asarray(noise_px, dtype=float)
+    if noise.shape != shape:
+        raise ValueError(f"triangulate: noise_px must be (C, N) = {shape}, got {noise.shape}")
+    # Unobserved entries may hold anything (NaN); observed ones need a positive finite error.
+    return np.where(np.isfinite(noise) & (noise > 0), noise, np.nan)
+
+
 def _rigid_transform(camera, index: int) -> np.ndarray:
     T = np.asarray(camera.T_cam_world, dtype=float)
     if T.shape != (4, 4) or not np.isfinite(T).all():
@@ -190,6 +234,8 @@ class _ViewSet:
     whole rows of points).
 
     observed: (n, C) bool; weight: (n, C) 2D confidence (0 where not observed);
+    noise: (n, C) expected 2D error (pixels) of each observation, 1 where none was given: the
+    refinement's residuals are divided by it;
     pixels: (n, C, 2) observed pixels; direction: (n, C, 3) unit rays, world frame;
     centre: (C, 3) camera centres, world; linear: (n, C, 3, 4) linearised projections (module
     doc); linear32: the same as (n, 3C, 4) float32, for the inlier test only (7 digits are ample
@@ -198,6 +244,7 @@ class _ViewSet:
 
     observed: np.ndarray
     weight: np.ndarray
+    noise: np.ndarray
     pixels: np.ndarray
     direction: np.ndarray
     centre: np.ndarray
@@ -205,10 +252,14 @@ class _ViewSet:
     linear32: np.ndarray
 
     @classmethod
-    def build(cls, pixels, conf, cameras, poses) -> _ViewSet:
-        """pixels: (C, n, 2), conf: (C, n) (0 = missing), poses: (C, 4, 4) T_cam_world."""
+    def build(cls, pixels, conf, cameras, poses, noise=None) -> _ViewSet:
+        """pixels: (C, n, 2), conf: (C, n) (0 = missing), poses: (C, 4, 4) T_cam_world,
+        noise: (C, n) expected errors in pixels or None (an observation without a finite
+        positive one is dropped)."""
         num_cameras, n = conf.shape
         observed = conf > 0  # (C, n) while filling, camera-major: contiguous writes
+        if noise is not None:
+            observed &= np.isfinite(noise)
         direction = np.zeros((num_cameras, n, 3))
         linear = np.zeros((num_cameras, n, 3, 4))
         for c, cam in enumerate(cameras):
@@ -227,15 +278,16 @@ class _ViewSet:
         centre = -np.einsum("cji,cj->ci", poses[:, :3, :3], poses[:, :3, 3])
         observed = np.ascontiguousarray(observed.T)
         weight = np.where(observed, conf.T, 0.0)
+        noise = np.ones((n, num_cameras)) if noise is None else np.where(observed, noise.T, 1.0)
         linear = np.ascontiguousarray(np.swapaxes(linear, 0, 1))
         direction = np.ascontiguousarray(np.swapaxes(direction, 0, 1))
         linear32 = linear.reshape(n, 3 * num_cameras, 4).astype(np.float32)
         pixels = np.ascontiguousarray(np.swapaxes(pixels, 0, 1))
-        return cls(observed, weight, pixels, direction, centre, linear, linear32)
+        return cls(observed, weight, noise, pixels, direction, centre, linear, linear32)
 
     def subset(self, idx: np.ndarray) -> _ViewSet:
         return _ViewSet(
-            self.observed[idx], self.weight[idx], self.pixels[idx], self.direction[idx],
+            self.observed[idx], self.weight[idx], self.noise[idx], self.pixels[idx], self.direction[idx],
             self.centre, self.linear[idx], self.linear32[idx],
         )
 
@@ -320,18 +372,32 @@ def _two_view_point(e1, o1, w1, e2, o2, w2) -> np.ndarray:
     return X
 
 
+class _Gate:
+    """The inlier test: error < ``px`` pixels, and where ``sigmas`` is given also < ``sigmas`` times
+    the observation's expected error. ``tau2``: the squared per-observation threshold (n, C)
+    float32 for the RANSAC loop, or None for the pixel threshold alone (its scalar path)."""
+
+    def __init__(self, px: float, sigmas: float | None, views: _ViewSet) -> None:
+        self.px = px
+        self.limit = px if sigmas is None else np.minimum(px, sigmas * views.noise)
+        self.tau2 = None if sigmas is None else (self.limit**2).astype(np.float32)
+
+    def inliers(self, error: np.ndarray) -> np.ndarray:
+        return error < self.limit
+
+
 # --------------------------------------------------------------------------------------- pipeline
-def _triangulate_views(views, cameras, pairs, threshold, min_views, huber_delta, iterations):
+def _triangulate_views(views, cameras, pairs, gate, min_views, huber_delta, iterations):
     if pairs is None:
         use = views.observed.copy()
     else:
-        use = _ransac_consensus(views, pairs, threshold**2)
+        use = _ransac_consensus(views, pairs, gate)
     X = _linear_point(views.direction, views.centre, np.where(use, views.weight, 0.0) ** 2)
     X = _huber_refine(views, X, use, huber_delta, iterations)
     error = _exact_errors(cameras, views, X)
     if pairs is not None:
         for _ in range(2):  # re-inlier with the exact error; refine again where the set changed
-            new_use = views.observed & (error < threshold)
+            new_use = views.observed & gate.inliers(error)
             changed = np.flatnonzero((new_use != use).any(1) & (new_use.sum(1) >= 2))
             use = new_use
             if changed.size == 0:
@@ -339,23 +405,25 @@ def _triangulate_views(views, cameras, pairs, threshold, min_views, huber_delta,
             sub = views.subset(changed)
             X[changed] = _huber_refine(sub, X[changed], use[changed], huber_delta, iterations)
             error[changed] = _exact_errors(cameras, sub, X[changed])
-        use = views.observed & (error < threshold)
+        use = views.observed & gate.inliers(error)
     count = use.sum(1)
     valid = (count >= min_views) & np.isfinite(X).all(1)
     mean_error = np.where(use, error, 0.0).sum(1) / np.maximum(count, 1)
     X[~valid] = np.nan
     mean_error[~valid] = np.nan
-    return X, valid, (use & valid[:, None]).T, mean_error
+    uncertainty = _uncertainty(views, X, use, huber_delta)
+    return X, valid, (use & valid[:, None]).T, mean_error, uncertainty
 
 
-def _ransac_consensus(views: _ViewSet, pairs: np.ndarray, tau2: float) -> np.ndarray:
-    """(n, C) bool: for each point the inlier views of its lowest-MSAC-cost two-view proposal."""
+def _ransac_consensus(views: _ViewSet, pairs: np.ndarray, gate: _Gate) -> np.ndarray:
+    """(n, C) bool: for each point the inlier views of its lowest-MSAC-cost two-view proposal
+    (per-observation thresholds: each capped term in units of its own threshold)."""
     observed = views.observed
     n, num_cameras = observed.shape
     best_cost = np.full(n, np.inf)
     best = np.zeros((n, num_cameras), bool)
     improved = np.zeros(n, bool)
-    tau2_32 = np.float32(tau2)
+    tau2_32 = np.float32(gate.px**2)
 
     def propose(idx, cam_i, cam_j):  # cam_i, cam_j: scalars or (k,) per-point camera indices
         X = _two_view_point(
@@ -369,8 +437,13 @@ def _ransac_consensus(views: _ViewSet, pairs: np.ndarray, tau2: float) -> np.nda
         depth = q[..., 2]
         err2 = (q[..., 0] ** 2 + q[..., 1] ** 2) / np.where(depth > 0, depth, 1.0) ** 2
         obs = observed[idx]
-        inl = obs & (depth > 0) & (err2 < tau2_32) & finite[:, None]
-        cost = (np.where(inl, err2, tau2_32) * obs).sum(1, dtype=np.float64)  # MSAC
+        if gate.tau2 is None:
+            inl = obs & (depth > 0) & (err2 < tau2_32) & finite[:, None]
+            cost = (np.where(inl, err2, tau2_32) * obs).sum(1, dtype=np.float64)  # MSAC
+        else:
+            tau2 = gate.tau2[idx]
+            inl = obs & (depth > 0) & (err2 < tau2) & finite[:, None]
+            cost = (np.where(inl, err2 / tau2, 1.0) * obs).sum(1, dtype=np.float64)
         cost[~finite] = np.inf
         better = cost < best_cost[idx]
         upd = idx[better]
@@ -409,6 +482,9 @@ def _huber_refine(views: _ViewSet, X, use, delta, iterations) -> np.ndarray:
     X = X.copy()
     idx = np.flatnonzero(np.isfinite(X).all(1) & (use.sum(1) >= 2))
     lin = np.ascontiguousarray(np.moveaxis(views.linear[idx], (2, 3), (0, 1)))  # (3, 4, n, C)
+    # Rows 0-1 over the expected error: offsets (and the Huber scale) in units of it; the
+    # depth row is untouched, so the front test and the offsets' ratio form still hold.
+    lin[:2] /= views.noise[idx]
     w2 = np.where(use[idx], views.weight[idx], 0.0) ** 2
     state = _robust_cost(lin, w2, X[idx], delta)
     for _ in range(max(0, iterations)):
@@ -461,9 +537,17 @@ def _gauss_newton_step(lin, w2, state, delta) -> np.ndarray:
     front = depth > 0
     inv = 1.0 / np.where(front, depth, 1.0)
     huber = np.where(r <= delta, 1.0, delta / np.maximum(r, 1e-300))
-    omega = w2 * huber * front
+    H, g = _normal_equations(lin, w2 * huber * front, offsets, inv)
+    step = -_solve3(H, g)
+    step[~np.isfinite(step).all(1)] = 0.0
+    return step
+
+
+def _normal_equations(lin, omega, offsets, inv) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Newton matrix (n, 3, 3) and gradient (n, 3) of the offsets (2, n, C) with IRLS weights
+    omega (n, C); inv: (n, C) 1 / depth of the linearised projection."""
     jac = [[(lin[i, j] - offsets[i] * lin[2, j]) * inv for j in range(3)] for i in range(2)]
-    n = w2.shape[0]
+    n = omega.shape[0]
     H = np.empty((n, 3, 3))
     g = np.empty((n, 3))
     for j in range(3):
@@ -471,9 +555,27 @@ def _gauss_newton_step(lin, w2, state, delta) -> np.ndarray:
         g[:, j] = (wj0 * offsets[0] + wj1 * offsets[1]).sum(1)
         for k in range(j, 3):
             H[:, j, k] = H[:, k, j] = (wj0 * jac[0][k] + wj1 * jac[1][k]).sum(1)
-    step = -_solve3(H, g)
-    step[~np.isfinite(step).all(1)] = 0.0
-    return step
+    return H, g
+
+
+def _uncertainty(views: _ViewSet, X, use, delta) -> np.ndarray:
+    """(n,) sqrt(trace(H^-1)) at X over the ``use`` views (``TriangulationResult.uncertainty``)."""
+    out = np.full(len(X), np.nan)
+    idx = np.flatnonzero(np.isfinite(X).all(1) & (use.sum(1) >= 2))
+    if idx.size == 0:
+        return out
+    lin = np.ascontiguousarray(np.moveaxis(views.linear[idx], (2, 3), (0, 1)))
+    lin[:2] /= views.noise[idx]
+    w2 = np.where(use[idx], views.weight[idx], 0.0) ** 2
+    _, offsets, depth, r = _robust_cost(lin, w2, X[idx], delta)
+    front = depth > 0
+    huber = np.where(r <= delta, 1.0, delta / np.maximum(r, 1e-300))
+    H, _ = _normal_equations(lin, w2 * huber * front, offsets, 1.0 / np.where(front, depth, 1.0))
+    eye = np.broadcast_to(np.eye(3), H.shape)
+    inverse = np.stack([_solve3(H, eye[:, :, k]) for k in range(3)], axis=2)  # (n, 3, 3)
+    trace = np.trace(inverse, axis1=1, axis2=2)
+    out[idx] = np.sqrt(np.where(trace > 0, trace, np.nan))
+    return out
 
 
 def _exact_errors(cameras, views: _ViewSet, X) -> np.ndarray:

@@ -172,3 +172,49 @@ def test_bad_input_is_refused():
         triangulate(np.zeros((2, 5, 2)), cameras, method="svd")
     with pytest.raises(ValueError, match="min_views"):
         triangulate(np.zeros((2, 5, 2)), cameras, min_views=1)
+
+
+def _near_and_far_views(rng, num_points=400):
+    """Points seen by a ring of 6 cameras at 4 m, each observation with an OKS-like error: a
+    pixel sigma proportional to the camera's focal length over the point's depth, i.e. about the
+    same error in metres (3 cm) from every view. Returns cameras, points, noisy pixels, sigma."""
+    cameras = _fisheye_ring(6)
+    points = rng.uniform((-3.0, -3.0, 0.5), (3.0, 3.0, 1.5), (num_points, 3))  # near some cameras
+    pixels = _project(cameras, points)
+    depth = np.stack([np.linalg.norm(points - cam.center, axis=1) for cam in cameras])  # (C, N)
+    sigma = 1800.0 * 0.03 / depth
+    return cameras, points, pixels + rng.normal(0.0, 1.0, pixels.shape) * sigma[..., None], sigma
+
+
+def test_noise_weights_views_by_their_expected_error_and_reports_the_uncertainty():
+    rng = np.random.default_rng(5)
+    cameras, points, noisy, sigma = _near_and_far_views(rng)
+    # Gates and Huber scales wide enough that neither run rejects or robust-weights a view: the
+    # difference is the weighting alone.
+    wide = dict(inlier_threshold_px=1e4, refine_iterations=10)
+    pixels = triangulate(noisy, cameras, huber_delta_px=1e4, **wide)
+    weighted = triangulate(noisy, cameras, noise_px=sigma, huber_delta_sigmas=1e4, **wide)
+    rms = lambda r: np.sqrt(np.mean(np.sum((r.points3d - points) ** 2, axis=1)))  # noqa: E731
+    # In pixels the near views (large pixel errors) dominate; weighted, every view counts as its
+    # metric precision, which is equal here: measured 3.14 vs 2.70 cm rms.
+    assert rms(weighted) < 0.92 * rms(pixels), (rms(weighted), rms(pixels))
+    # The uncertainty is the first-order 3D error: its rms matches the actual error's within 15 %.
+    ratio = np.sqrt(np.mean(weighted.uncertainty**2)) / rms(weighted)
+    assert 0.85 < ratio < 1.15, ratio
+
+
+def test_the_sigma_gate_rejects_what_the_pixel_gate_lets_through():
+    cameras = _fisheye_ring(6)
+    point = np.array([[0.2, 0.1, 1.2]])
+    pixels = _project(cameras, point)
+    pixels[0, 0] += (10.0, 0.0)  # 10 px off: inside the 20 px gate, 20 sigmas of a 0.5 px keypoint
+    sigma = np.full((6, 1), 0.5)
+    plain = triangulate(pixels, cameras, noise_px=sigma)
+    gated = triangulate(pixels, cameras, noise_px=sigma, inlier_threshold_sigmas=6.0)
+    assert plain.inliers[:, 0].all()
+    assert gated.inliers[:, 0].tolist() == [False] + [True] * 5
+    assert np.linalg.norm(gated.points3d - point) < 1e-4 < np.linalg.norm(plain.points3d - point)
+    with pytest.raises(ValueError, match="inlier_threshold_sigmas needs noise_px"):
+        triangulate(pixels, cameras, inlier_threshold_sigmas=6.0)
+    with pytest.raises(ValueError, match=r"noise_px must be \(C, N\)"):
+        triangulate(pixels, cameras, noise_px=np.ones((4, 2)))
