@@ -24,9 +24,10 @@ from eh_core.camera_poses import CameraPoses
 from eh_core.capture.manifest import ClipManifest
 from eh_core.pose2d.cleaning import CleaningSettings, clean_poses
 from eh_core.pose2d.interface import PoseEstimator2D
+from eh_core.pose2d.swaps import mirrored_views
 from eh_core.pose_refinement import RefinementWeights, refine_track
 from eh_core.products import Product
-from eh_core.skeleton import LIMB_JOINTS, LIMB_NAMES, limb_length_cov
+from eh_core.skeleton import COCO_FLIP, LIMB_JOINTS, LIMB_NAMES, expected_keypoint_error_px, limb_length_cov
 from eh_core.triangulation import DEFAULT_INLIER_THRESHOLD_PX, triangulate
 
 NUM_JOINTS = 17
@@ -74,12 +75,16 @@ class Poses3D(Product):
         observed               (N, 17, C) bool views that offered a 2D point
         inliers                (N, 17, C) bool views within the inlier threshold
         reprojection_error_px  (N, 17) f8     mean over the inlier views; NaN where not valid
+        uncertainty_m          (N, 17) f8     first-order 3D error of the joint from its inlier views'
+                                              expected 2D errors (``TriangulationResult.uncertainty``;
+                                              NaN where not valid or unweighted: ``weigh_by_box_scale``)
     Attributes:
         views     the C view ids, column order of observed / inliers
         settings  TriangulationSettings as a dict
+        left_right_swaps  2D poses mirrored before the second pass (``fix_left_right_swaps``)
     """
 
-    SCHEMA_VERSION = 1
+    SCHEMA_VERSION = 2
 
     person: np.ndarray
     frame: np.ndarray
@@ -88,8 +93,10 @@ class Poses3D(Product):
     observed: np.ndarray
     inliers: np.ndarray
     reprojection_error_px: np.ndarray
+    uncertainty_m: np.ndarray
     views: list
     settings: dict
+    left_right_swaps: int = 0
 
     def track(self, person: int) -> tuple[np.ndarray, np.ndarray]:
         """(frames (T,), joints (T, 17, 3)) of one person, frames ascending."""
@@ -143,6 +150,17 @@ class TriangulationSettings:
     """Official code: exo cameras only for 3D pose."""
     exo_views: tuple[str, ...] | None = None
     """None: every exo camera (benchmarks pick subsets)."""
+    weigh_by_box_scale: bool = True
+    """Refine each 3D joint with every view's residual in units of its expected 2D error, which
+    grows with the person's box (``eh_core.skeleton.expected_keypoint_error_px``), not in pixels;
+    False: pixels, as the official code (docs/poses-3d.md, "Noise-aware triangulation")."""
+    calibration_noise_px: float = 1.0
+    """Added in quadrature to each keypoint's expected error: the cameras' own error."""
+    inlier_threshold_sigmas: float | None = 6.0
+    """With ``weigh_by_box_scale``: an inlier is also within this many expected errors."""
+    fix_left_right_swaps: bool = True
+    """Mirror the 2D poses whose left and right the first pass's 3D joints say are exchanged, and
+    triangulate again (``eh_core.pose2d.swaps``)."""
 
 
 # ------------------------------------------------------------------------------ 2D
@@ -177,42 +195,96 @@ def estimate_poses_2d(manifest: ClipManifest, boxes: Boxes2D, estimator: PoseEst
 
 def triangulate_poses(poses2d: Poses2D, camera_poses: CameraPoses, manifest: ClipManifest,
                       settings: TriangulationSettings = TriangulationSettings()) -> Poses3D:
-    """RANSAC triangulation of every (person, frame, joint) of the clip."""
+    """RANSAC triangulation of every (person, frame, joint) of the clip; with
+    ``fix_left_right_swaps`` a second pass after mirroring the 2D poses that the first pass's
+    joints say are swapped (``eh_core.pose2d.swaps``)."""
     exo = list(settings.exo_views) if settings.exo_views is not None else manifest.exo_cameras
     views = [v for v in exo if v in set(camera_poses.views())]
     if settings.use_ego_rgb:
         views += [v for v, ego in _is_ego_rgb(manifest).items() if ego]
     if len(views) < 2:
         raise ValueError(f"poses_3d: {len(views)} posed views to triangulate from in {manifest.root}")
-    persons = np.unique(poses2d.person).astype(np.int64)
-    frames = np.asarray(sorted(int(f) for f in manifest.frames), dtype=np.int64)
-    P, T, C = len(persons), len(frames), len(views)
-    points = np.full((C, P, T, NUM_JOINTS, 2), np.nan)
-    conf = np.zeros((C, P, T, NUM_JOINTS))
-    view_col = {v: c for c, v in enumerate(views)}
-    person_row = {int(p): i for i, p in enumerate(persons)}
-    frame_col = {int(f): i for i, f in enumerate(frames)}
-    for i in np.flatnonzero(poses2d.kept):
-        c = view_col.get(str(poses2d.view[i]))
-        t = frame_col.get(int(poses2d.frame[i]))
-        if c is None or t is None:
-            continue
-        ok = poses2d.confident[i]
-        p = person_row[int(poses2d.person[i])]
-        points[c, p, t, ok] = poses2d.keypoints[i, ok, :2]
-        conf[c, p, t, ok] = poses2d.keypoints[i, ok, 2]
+    grid = _Grid(poses2d, views, manifest)
+    noise = np.hypot(expected_keypoint_error_px(poses2d.box), settings.calibration_noise_px)
+    keypoints, confident = poses2d.keypoints, poses2d.confident
+    result = _triangulate_grid(grid, keypoints, confident, noise, camera_poses, settings)
+    swapped = np.zeros(len(poses2d.view), bool)
+    if settings.fix_left_right_swaps:
+        swapped[grid.rows] = _swapped_rows(grid, keypoints, confident, noise, result, camera_poses)
+        if swapped.any():
+            keypoints, confident = keypoints.copy(), confident.copy()
+            keypoints[swapped] = keypoints[swapped][:, COCO_FLIP]
+            confident[swapped] = confident[swapped][:, COCO_FLIP]
+            result = _triangulate_grid(grid, keypoints, confident, noise, camera_poses, settings)
+    joints, valid, inliers, error, uncertainty = result
+    P, T, C = len(grid.persons), len(grid.frames), len(views)
+    observed = grid.gather(confident, keypoints)[1] > 0
+    return Poses3D(
+        person=np.repeat(grid.persons, T), frame=np.tile(grid.frames, P), joints=joints.reshape(-1, NUM_JOINTS, 3),
+        valid=valid.reshape(-1, NUM_JOINTS),
+        observed=np.moveaxis(observed, 0, -1).reshape(-1, NUM_JOINTS, C),
+        inliers=np.moveaxis(inliers, 0, -1).reshape(-1, NUM_JOINTS, C),
+        reprojection_error_px=error.reshape(-1, NUM_JOINTS), uncertainty_m=uncertainty.reshape(-1, NUM_JOINTS),
+        views=views, settings=dataclasses.asdict(settings), left_right_swaps=int(swapped.sum()),
+    )
+
+
+class _Grid:
+    """Where each kept 2D pose of the triangulated views goes in the (C views, P persons, T frames)
+    grid: ``rows`` (K,) its Poses2D rows, ``cells`` (K, 3) their (view, person, frame) indices."""
+
+    def __init__(self, poses2d: Poses2D, views: list[str], manifest: ClipManifest) -> None:
+        self.views = views
+        self.persons = np.unique(poses2d.person).astype(np.int64)
+        self.frames = np.asarray(sorted(int(f) for f in manifest.frames), dtype=np.int64)
+        view_col = {v: c for c, v in enumerate(views)}
+        person_row = {int(p): i for i, p in enumerate(self.persons)}
+        frame_col = {int(f): i for i, f in enumerate(self.frames)}
+        rows, cells = [], []
+        for i in np.flatnonzero(poses2d.kept):
+            c = view_col.get(str(poses2d.view[i]))
+            t = frame_col.get(int(poses2d.frame[i]))
+            if c is not None and t is not None:
+                rows.append(i)
+                cells.append((c, person_row[int(poses2d.person[i])], t))
+        self.rows = np.asarray(rows, dtype=np.int64)
+        self.cells = np.asarray(cells, dtype=np.int64).reshape(-1, 3)
+
+    def gather(self, confident, keypoints, noise=None):
+        """points (C, P, T, 17, 2), conf (C, P, T, 17) and noise (same, NaN where missing) of the
+        confident keypoints."""
+        shape = (len(self.views), len(self.persons), len(self.frames), NUM_JOINTS)
+        points, conf, sigma = np.full((*shape, 2), np.nan), np.zeros(shape), np.full(shape, np.nan)
+        c, p, t = self.cells.T
+        ok = confident[self.rows]  # (K, 17)
+        kp = keypoints[self.rows]
+        points[c, p, t] = np.where(ok[..., None], kp[..., :2], np.nan)
+        conf[c, p, t] = np.where(ok, kp[..., 2], 0.0)
+        if noise is not None:
+            sigma[c, p, t] = np.where(ok, noise[self.rows], np.nan)
+        return points, conf, sigma
+
+
+def _triangulate_grid(grid: _Grid, keypoints, confident, noise, camera_poses: CameraPoses,
+                      settings: TriangulationSettings):
+    """joints (P, T, 17, 3), valid (P, T, 17), inliers (C, P, T, 17), error and uncertainty (P, T, 17)."""
+    points, conf, sigma = grid.gather(confident, keypoints, noise)
+    C, P, T = len(grid.views), len(grid.persons), len(grid.frames)
     joints = np.full((P, T, NUM_JOINTS, 3), np.nan)
     valid = np.zeros((P, T, NUM_JOINTS), bool)
     inliers = np.zeros((C, P, T, NUM_JOINTS), bool)
     error = np.full((P, T, NUM_JOINTS), np.nan)
+    uncertainty = np.full((P, T, NUM_JOINTS), np.nan)
+    weighted = settings.weigh_by_box_scale
     kwargs = dict(method=settings.method, inlier_threshold_px=settings.inlier_threshold_px,
-                  min_views=settings.min_views)
-    static = all(camera_poses.is_static(v) for v in views)
+                  min_views=settings.min_views, inlier_threshold_sigmas=settings.inlier_threshold_sigmas if weighted else None)
+    static = all(camera_poses.is_static(v) for v in grid.views)
     # Static cameras: the whole clip in one call; moving ego cameras: one call per frame.
+    frames = grid.frames
     batches = [(slice(None), frames[0] if T else -1)] if static else [(slice(t, t + 1), f) for t, f in enumerate(frames)]
     for sl, frame in batches:
         cams, cols = [], []
-        for c, v in enumerate(views):
+        for c, v in enumerate(grid.views):
             try:
                 cams.append(camera_poses.posed_camera(v, int(frame)))
                 cols.append(c)
@@ -222,21 +294,37 @@ def triangulate_poses(poses2d: Poses2D, camera_poses: CameraPoses, manifest: Cli
             continue
         pts = points[cols][:, :, sl]
         shape = pts.shape[1:4]
-        result = triangulate(pts.reshape(len(cols), -1, 2), cams, conf[cols][:, :, sl].reshape(len(cols), -1), **kwargs)
+        noise_px = sigma[cols][:, :, sl].reshape(len(cols), -1) if weighted else None
+        result = triangulate(pts.reshape(len(cols), -1, 2), cams, conf[cols][:, :, sl].reshape(len(cols), -1),
+                             noise_px=noise_px, **kwargs)
         joints[:, sl] = result.points3d.reshape(*shape, 3)
         valid[:, sl] = result.valid.reshape(shape)
         error[:, sl] = result.reprojection_error_px.reshape(shape)
+        if weighted:
+            uncertainty[:, sl] = result.uncertainty.reshape(shape)
         inl = np.zeros((C, *shape), bool)
         inl[cols] = result.inliers.reshape(len(cols), *shape)
         inliers[:, :, sl] = inl
-    observed = conf > 0
-    return Poses3D(
-        person=np.repeat(persons, T), frame=np.tile(frames, P), joints=joints.reshape(-1, NUM_JOINTS, 3),
-        valid=valid.reshape(-1, NUM_JOINTS),
-        observed=np.moveaxis(observed, 0, -1).reshape(-1, NUM_JOINTS, C),
-        inliers=np.moveaxis(inliers, 0, -1).reshape(-1, NUM_JOINTS, C),
-        reprojection_error_px=error.reshape(-1, NUM_JOINTS), views=views, settings=dataclasses.asdict(settings),
-    )
+    return joints, valid, inliers, error, uncertainty
+
+
+def _swapped_rows(grid: _Grid, keypoints, confident, noise, result, camera_poses: CameraPoses) -> np.ndarray:
+    """(K,) bool over ``grid.rows``: the 2D pose is left/right swapped against the 3D joints."""
+    joints, valid = result[0], result[1]
+    c, p, t = grid.cells.T
+    projected = np.full((len(grid.rows), NUM_JOINTS, 2), np.nan)
+    for view in np.unique(c):
+        for frame in (np.unique(t[c == view]) if not camera_poses.is_static(grid.views[view]) else [None]):
+            sel = np.flatnonzero((c == view) & ((t == frame) if frame is not None else True))
+            try:
+                cam = camera_poses.posed_camera(grid.views[view], int(grid.frames[t[sel[0]]]))
+            except KeyError:
+                continue
+            X = np.where(valid[p[sel], t[sel]][..., None], joints[p[sel], t[sel]], np.nan).reshape(-1, 3)
+            with np.errstate(invalid="ignore"):
+                projected[sel] = np.asarray(cam.world_to_pixel(X), float).reshape(len(sel), NUM_JOINTS, 2)
+    rows = grid.rows
+    return mirrored_views(keypoints[rows, :, :2], confident[rows], projected, valid[p, t], noise[rows])
 
 
 def inlier_ratio(poses3d: Poses3D) -> float:
@@ -249,8 +337,10 @@ def inlier_ratio(poses3d: Poses3D) -> float:
 
 
 def refine_poses(poses3d: Poses3D, weights: RefinementWeights = RefinementWeights(),
-                 temporal_order: int = 2, *, fps: float) -> Poses3DRefined:
+                 temporal_order: int = 2, *, fps: float, weigh_by_uncertainty: bool = True) -> Poses3DRefined:
     """Eq. 1 per person over the whole clip; the data term uses the valid joints of poses_3d.
+    weigh_by_uncertainty: each joint's data term weighs as its precision (``Poses3D.uncertainty_m``,
+    relative to the track's median; where poses_3d has none, every valid joint weighs 1).
     fps: the clip's frame rate (``ClipManifest.fps``), for the temporal term's time derivatives.
     A track's rows (every manifest frame, ascending) are taken to be 1 / fps apart."""
     out_joints = np.full_like(poses3d.joints, np.nan)
@@ -262,8 +352,10 @@ def refine_poses(poses3d: Poses3D, weights: RefinementWeights = RefinementWeight
         # One BLAS thread: the solver's banded Cholesky of a few thousand unknowns runs ~30x slower
         # with OpenBLAS threads on a loaded 2-core machine (measured: 0.2 s vs 4-12 s per track).
         with threadpool_limits(limits=1, user_api="blas"):
-            result = refine_track(track, weights, poses3d.valid[rows].astype(float), fps=fps,
-                                  temporal_order=temporal_order)
+            confidence = poses3d.valid[rows].astype(float)
+            if weigh_by_uncertainty:
+                confidence = _precision_weights(poses3d.uncertainty_m[rows], poses3d.valid[rows])
+            result = refine_track(track, weights, confidence, fps=fps, temporal_order=temporal_order)
         out_joints[rows] = result.poses
         lengths[str(int(person))] = result.limb_lengths.tolist()
         reports[str(int(person))] = {"success": bool(result.success), "message": result.message,
@@ -272,6 +364,17 @@ def refine_poses(poses3d: Poses3D, weights: RefinementWeights = RefinementWeight
                           observed=poses3d.valid.copy(), weights=dataclasses.asdict(weights),
                           temporal_order=int(temporal_order), limb_names=list(LIMB_NAMES),
                           limb_lengths=lengths, reports=reports)
+
+
+def _precision_weights(uncertainty: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """(T, J) data-term weights of one track: the track's median uncertainty over each joint's,
+    so a joint weighs as its precision and the typical joint 1 (the tuned weights' scale); 0
+    where not valid, 1 where valid but without an uncertainty."""
+    u = np.where(valid & np.isfinite(uncertainty) & (uncertainty > 0), uncertainty, np.nan)
+    if not np.isfinite(u).any():
+        return valid.astype(float)
+    ref = np.nanmedian(u)
+    return np.where(valid, np.where(np.isfinite(u), ref / u, 1.0), 0.0)
 
 
 def limb_cov_per_person(joints: np.ndarray, person: np.ndarray, frame: np.ndarray) -> dict[int, np.ndarray]:

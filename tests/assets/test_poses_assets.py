@@ -25,7 +25,8 @@ from eh_core.camera_poses import camera_poses_from_ground_truth
 from eh_core.capture import discover_captures
 from eh_core.capture.layout import read_manifest
 from eh_core.evaluation.poses import evaluate_poses_3d, evaluate_poses_3d_refined
-from eh_core.poses import Poses2D, Poses3D, Poses3DRefined, refinement_statistics, triangulate_poses
+from eh_core.poses import (Poses2D, Poses3D, Poses3DRefined, TriangulationSettings, refine_poses, refinement_statistics,
+                            triangulate_poses)
 
 DATA = Path(__file__).resolve().parents[2] / "data_samples"
 
@@ -92,3 +93,25 @@ def test_dropped_person_views_and_unconfident_joints_do_not_reach_triangulation(
     assert not p3.observed[:, :, c].any() and not p3.inliers[:, :, c].any()
     assert not p3.valid[:, 0].any() and np.isnan(p3.joints[:, 0]).all()
     assert p3.valid[:, 5:].mean() > 0.9  # the other cameras still triangulate the body
+
+
+def test_noise_aware_defaults_beat_the_official_pixel_triangulation(materialized):
+    """The defaults (residuals in expected errors, the sigma gate, left/right swaps fixed, a
+    precision-weighted refinement) against the official settings on the same 2D poses and gt
+    cameras. Measured refined MPJPE: fencing_s02 2.29 -> 2.01 cm, tagging_s01 2.88 -> 2.65 cm."""
+    storage, results = materialized
+    for key, (folder, _) in results.items():
+        p2 = read_product(storage / "poses_2d" / f"{key}.parquet")
+        p3 = read_product(storage / "poses_3d" / f"{key}.parquet")
+        pr = read_product(storage / "poses_3d_refined" / f"{key}.parquet")
+        manifest = read_manifest(folder)
+        official = TriangulationSettings(weigh_by_box_scale=False, fix_left_right_swaps=False)
+        p3_official = triangulate_poses(p2, camera_poses_from_ground_truth(folder), manifest, official)
+        pr_official = refine_poses(p3_official, fps=manifest.fps, weigh_by_uncertainty=False)
+        # The simulated estimator swaps 2 % of its person-views; the pass finds most of them.
+        assert 0.005 * p2.kept.sum() < p3.left_right_swaps < 0.04 * p2.kept.sum(), (key, p3.left_right_swaps)
+        assert np.isfinite(p3.uncertainty_m[p3.valid]).all() and np.isnan(p3.uncertainty_m[~p3.valid]).all()
+        before, after = (evaluate_poses_3d(p, folder)["mpjpe_m"] for p in (p3_official, p3))
+        assert after < 0.97 * before, (key, before, after)
+        before, after = (evaluate_poses_3d_refined(p, folder)["mpjpe_refined_m"] for p in (pr_official, pr))
+        assert after < 0.95 * before, (key, before, after)

@@ -17,7 +17,8 @@ def _pair(truth: np.ndarray, observed: np.ndarray, valid: np.ndarray):
     person = np.zeros(T, dtype=np.int64)
     p3 = Poses3D(person=person, frame=frame, joints=observed[::-1].copy(), valid=valid[::-1].copy(),
                  observed=np.ones((T, 17, 2), bool), inliers=np.ones((T, 17, 2), bool),
-                 reprojection_error_px=np.zeros((T, 17)), views=["a", "b"], settings={})
+                 reprojection_error_px=np.zeros((T, 17)), uncertainty_m=np.full((T, 17), np.nan), views=["a", "b"],
+                 settings={})
     pr = Poses3DRefined(person=person, frame=frame, joints=truth[::-1].copy(), observed=valid[::-1].copy(),
                         weights={}, temporal_order=2, limb_names=[], limb_lengths={}, reports={})
     return p3, pr

@@ -31,12 +31,15 @@ class Poses3DRefinedConfig(dg.Config):
         "the 20 fps sample clips; the official code uses 1 on velocity per 20 fps frame."))
     temporal_order: int = Field(2, description="2: penalise acceleration (default, tuned); 1: velocity, as the official code.")
     regularisation: float = Field(_W.regularisation, description="Data term weight (official 1).")
+    weigh_by_uncertainty: bool = Field(True, description=(
+        "Each joint's data term weighs as its precision (poses_3d's uncertainty_m over the track's median); "
+        "False: every valid joint alike, as the official code."))
     max_limb_cov: float = Field(0.05, description="Check (WARN): largest per-limb coefficient of variation over the clip.")
     max_mean_change_m: float = Field(0.1, description="Check (WARN): mean joint displacement against poses_3d, metres.")
 
 
 @clip_asset(
-    code_version="2", kinds={"scipy"},
+    code_version="3", kinds={"scipy"},  # 3: precision-weighted data term
     check_specs=[
         dg.AssetCheckSpec(CHECK_LIMB_COV, asset="poses_3d_refined", description="Per-limb length CoV over the clip."),
         dg.AssetCheckSpec(CHECK_CHANGE, asset="poses_3d_refined", description="Mean joint change against poses_3d."),
@@ -47,7 +50,8 @@ def poses_3d_refined(context: dg.AssetExecutionContext, config: Poses3DRefinedCo
     """One sparse least-squares problem per person track (eq. 1)."""
     weights = RefinementWeights(limb=config.limb, symmetry=config.symmetry, temporal=config.temporal,
                                 regularisation=config.regularisation)
-    refined = refine_poses(poses_3d, weights, temporal_order=config.temporal_order, fps=clip_manifest.fps)
+    refined = refine_poses(poses_3d, weights, temporal_order=config.temporal_order, fps=clip_manifest.fps,
+                           weigh_by_uncertainty=config.weigh_by_uncertainty)
     stats = refinement_statistics(poses_3d, refined)
     max_cov, mean_change = stats["limb_cov_max"], stats["change_m_mean"]
     metadata: dict[str, object] = {
