@@ -1,5 +1,7 @@
 """The structure of the paper's Table 2 on synthetic clips with ground truth: 3D pose error (cm)
-with 4, 8 and 12 exo cameras (all losses of eq. 1), and with 12 cameras each loss ablated in turn.
+with 4, 8 and 12 exo cameras (all losses of eq. 1), with 12 cameras each loss ablated in turn, and
+the noise-aware triangulation (``TriangulationSettings`` defaults) against the official pixel
+residuals and without the left/right swap fix (docs/poses-3d.md, "Noise-aware triangulation").
 
     .venv/bin/python benchmarks/annotation_accuracy.py [--root /tmp/eh_table2] [--clips tagging:1 fencing:2]
         [--frames 60]
@@ -54,18 +56,32 @@ def poses2d_of(clip: Path):
     return manifest, cameras, estimate_poses_2d(manifest, boxes, SimulatedPoseEstimator())
 
 
-def errors(clip, manifest, cameras, p2, n_cams: int, weights: RefinementWeights | None):
-    """(triangulated errors, refined errors) over the valid joints, metres."""
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """One table row: exo cameras, eq. 1 weights, triangulation overrides, refinement weighting."""
+
+    label: str
+    cameras: int
+    weights: RefinementWeights = RefinementWeights()
+    triangulation: tuple[tuple[str, object], ...] = ()
+    weigh_by_uncertainty: bool = True
+
+
+# The official code's triangulation: residuals in pixels, every 2D pose as the estimator gave it.
+OFFICIAL = (("weigh_by_box_scale", False), ("fix_left_right_swaps", False))
+
+
+def errors(clip, manifest, cameras, p2, config: Config):
+    """(triangulated errors, refined errors) over the valid joints (metres), 2D poses mirrored."""
     exo = manifest.exo_cameras
-    pick = [exo[i] for i in np.round(np.linspace(0, len(exo), n_cams, endpoint=False)).astype(int)]
-    p3 = triangulate_poses(p2, cameras, manifest, TriangulationSettings(exo_views=tuple(pick)))
+    pick = [exo[i] for i in np.round(np.linspace(0, len(exo), config.cameras, endpoint=False)).astype(int)]
+    settings = TriangulationSettings(exo_views=tuple(pick), **dict(config.triangulation))
+    p3 = triangulate_poses(p2, cameras, manifest, settings)
     tri = joint_errors_m(np.where(p3.valid[..., None], p3.joints, np.nan), p3.person, p3.frame, clip)
-    if weights is None:
-        return tri[np.isfinite(tri)], None
-    refined = refine_poses(p3, weights, fps=manifest.fps)
+    refined = refine_poses(p3, config.weights, fps=manifest.fps, weigh_by_uncertainty=config.weigh_by_uncertainty)
     ref = joint_errors_m(refined.joints, refined.person, refined.frame, clip)
     ref = np.where(refined.observed, ref, np.nan)
-    return tri[np.isfinite(tri)], ref[np.isfinite(ref)]
+    return tri[np.isfinite(tri)], ref[np.isfinite(ref)], p3.left_right_swaps
 
 
 def main() -> None:
@@ -77,21 +93,19 @@ def main() -> None:
     args.root.mkdir(parents=True, exist_ok=True)
     clips = [ensure_clip(args.root, s.split(":")[0], int(s.split(":")[1]), args.frames) for s in args.clips]
     full = RefinementWeights()
-    rows: list[tuple[str, list, list]] = []
-    configs = [(f"{n} exo, all losses", n, full) for n in (4, 8, 12)]
-    configs += [(f"12 exo, no {name}", 12, dataclasses.replace(full, **{name: 0.0})) for name in ABLATIONS]
+    configs = [Config(f"{n} exo, all losses", n) for n in (4, 8, 12)]
+    configs += [Config(f"12 exo, no {name}", 12, dataclasses.replace(full, **{name: 0.0})) for name in ABLATIONS]
+    configs += [Config("12 exo, no swap fix", 12, triangulation=(("fix_left_right_swaps", False),)),
+                Config("12 exo, official pixels", 12, triangulation=OFFICIAL, weigh_by_uncertainty=False),
+                Config("4 exo, official pixels", 4, triangulation=OFFICIAL, weigh_by_uncertainty=False)]
     prepared = [(clip, *poses2d_of(clip)) for clip in clips]
-    for label, n, weights in configs:
-        tri_all, ref_all = [], []
-        for clip, manifest, cameras, p2 in prepared:
-            tri, ref = errors(clip, manifest, cameras, p2, n, weights)
-            tri_all.append(tri)
-            ref_all.append(ref)
-        rows.append((label, tri_all, ref_all))
-    print(f"\n{'setting':<24} {'triangulated cm':>16} {'refined cm':>11} {'joints':>7}")
-    for label, tri_all, ref_all in rows:
-        tri, ref = np.concatenate(tri_all), np.concatenate(ref_all)
-        print(f"{label:<24} {100 * tri.mean():>16.2f} {100 * ref.mean():>11.2f} {ref.size:>7d}")
+    print(f"\n{'setting':<24} {'triangulated cm':>16} {'refined cm':>11} {'joints':>7} {'swaps':>6}")
+    for config in configs:
+        measured = [errors(clip, manifest, cameras, p2, config) for clip, manifest, cameras, p2 in prepared]
+        tri, ref = np.concatenate([m[0] for m in measured]), np.concatenate([m[1] for m in measured])
+        swaps = sum(m[2] for m in measured)
+        print(f"{config.label:<24} {100 * tri.mean():>16.2f} {100 * ref.mean():>11.2f} {ref.size:>7d} {swaps:>6d}",
+              flush=True)
     print(f"# clips: {', '.join(c.name for c in clips)}; MPJPE over the joints triangulation found valid")
 
 
