@@ -229,6 +229,23 @@ def fit_offsets(observations: FaceObservations, cameras: Mapping[str, ExoCamera]
     return offsets
 
 
+def product_rig(poses) -> tuple[dict[str, ExoCamera], dict[str, tuple]]:
+    """A ``CameraPoses`` product as :func:`associate`'s arguments: exo camera -> ExoCamera, and
+    device -> (frames (T,), T_world_rgb (T, 4, 4), identity, zero offsets (5, 3)): a product's RGB
+    poses are in its world already, so each device's similarity is the identity."""
+    cameras = {}
+    for i in np.flatnonzero(poses.frame == STATIC_FRAME):
+        lens = ColmapLens(str(poses.model[i]), int(poses.width[i]), int(poses.height[i]), poses.params[i])
+        cameras[str(poses.view[i])] = ExoCamera(np.linalg.inv(poses.T_world_cam[i]), lens)
+    devices = {}
+    for d in poses.devices:
+        rows = np.flatnonzero(poses.view == f"{d}/rgb")
+        rows = rows[np.argsort(poses.frame[rows])]
+        if len(rows):
+            devices[d] = (poses.frame[rows], poses.T_world_cam[rows], Similarity.identity(), np.zeros((5, 3)))
+    return cameras, devices
+
+
 def face_agreement(poses, skeletons: Skeletons, settings: WearerFacesSettings = WearerFacesSettings()) -> dict:
     """Gt-free figures of a ``CameraPoses`` product: how well the wearers' faces in the exo
     images agree with it. Faces are associated under the product's poses and each wearer's
@@ -238,19 +255,10 @@ def face_agreement(poses, skeletons: Skeletons, settings: WearerFacesSettings = 
     expected error: 1.18 at the noise level (the median of a unit 2D Gaussian's norm, sqrt(2 ln
     2)), larger when the exo cameras sit off the wearers' trajectories; ``face_observations``; and
     per exo camera ``face_error_median_sigmas_<cam>``. NaN figures with no association."""
-    cameras = {}
-    for i in np.flatnonzero(poses.frame == STATIC_FRAME):
-        lens = ColmapLens(str(poses.model[i]), int(poses.width[i]), int(poses.height[i]), poses.params[i])
-        cameras[str(poses.view[i])] = ExoCamera(np.linalg.inv(poses.T_world_cam[i]), lens)
-    identity = Similarity.identity()  # a product's RGB poses are in its world already
-    devices = {}
-    for d in poses.devices:
-        rows = np.flatnonzero(poses.view == f"{d}/rgb")
-        rows = rows[np.argsort(poses.frame[rows])]
-        if len(rows):
-            devices[d] = (poses.frame[rows], poses.T_world_cam[rows], identity, np.zeros((5, 3)))
+    cameras, devices = product_rig(poses)
     found = associate(skeletons, cameras, devices, settings)
     errors, cams = [], []
+    identity = Similarity.identity()
     for d, o in found.items():
         offsets = fit_offsets(o, cameras, devices[d][1], identity, np.zeros((5, 3)))
         X = face_points(devices[d][1], identity, offsets)[o.frame_rows, o.keypoints]
