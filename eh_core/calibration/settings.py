@@ -129,6 +129,11 @@ class CameraPosesSettings:
     (``estimates/keypoints2d.parquet``, when the capture has it) as points rigid to their glasses
     (this project, eh_core.calibration.wearer_faces; off: on fencing_s02 it moves the rig to
     0.30 deg / 4.7 cm from 0.19 / 4.3, the SIFT data holding it; docs/camera-poses.md)."""
+    exo_face_resection: bool = True
+    """After the rig BA, move each exo camera along its SIFT valley (its centre free, its orientation
+    keeping its SfM points' bearings) to where the wearers' face keypoints put it, the devices held
+    (this project, eh_core.calibration.face_resection; needs ``estimates/keypoints2d.parquet``;
+    docs/camera-poses.md, "Fifth pass")."""
     min_inlier_ratio: float = 0.5
     """fewest RANSAC inliers per device, fraction (this project)."""
     ground_threshold_m: float = 0.1

@@ -40,6 +40,7 @@ from eh_core.calibration.rig_ba import Observations, RigSolution, bundle_adjust_
 from eh_core.calibration.settings import CameraPosesError, CameraPosesSettings, check_settings, localization_config
 from eh_core.calibration.sfm import SfmError, image_group
 from eh_core.calibration.vio import EgoDevice, read_ego_device, uses_mps
+from eh_core.calibration.face_resection import resect_exo_cameras, with_resection
 from eh_core.calibration.wearer_faces import (
     ExoCamera,
     Skeletons,
@@ -87,6 +88,8 @@ class SolveReport:
     rig_radius_m: float = float("nan")  # median distance of the exo cameras from their centroid
     # wearer_faces.face_agreement of the product (gt-free; empty: no estimates/keypoints2d.parquet)
     face_agreement: dict = dataclasses.field(default_factory=dict)
+    # face_resection.FaceResection.figures() of the stage (empty: off, or no keypoints / SfM points)
+    face_resection: dict = dataclasses.field(default_factory=dict)
 
 
 def device_scale_inconsistency_m(device_scale: dict, rig_radius_m: float) -> float:
@@ -554,6 +557,20 @@ def assemble(inputs: Inputs, recon: Reconstruction, device_fits: DeviceFits, wor
     )
 
 
+def resect_onto_faces(inputs: Inputs, recon: Reconstruction, world: Grounded, product: CameraPoses,
+                      config: CameraPosesSettings) -> tuple[CameraPoses, dict]:
+    """Stage "face resection" (``exo_face_resection``): each exo camera moved along its SIFT valley
+    to where the wearers' faces put it (``face_resection``; its SfM points, in the final world,
+    keep their bearings); returns (product, figures). Only for a solve of our own SfM model with
+    the capture's 2D keypoints: a workplace's (the release's) poses are taken as they are."""
+    if not config.exo_face_resection or inputs.skeletons is None or inputs.source != "sfm" or not recon.observations:
+        return product, {}
+    anchors = {cam: world.S_final_sfm.apply(recon.points3D[np.unique(rows)])
+               for cam, (rows, _) in recon.observations.items()}
+    result = resect_exo_cameras(product, inputs.skeletons, anchors)
+    return with_resection(product, result), result.figures()
+
+
 def _finite_extreme(fn, values) -> float:
     """``fn`` (nanmin / nanmax) of ``values``; NaN when none is finite."""
     values = np.asarray(values, dtype=np.float64)
@@ -606,6 +623,8 @@ def _solve_with_report(manifest_or_capture_dir, config: CameraPosesSettings) -> 
     watch.lap("ground")
     product = assemble(inputs, recon, device_fits, world)
     watch.lap("assemble")
+    product, resection = resect_onto_faces(inputs, recon, world, product, config)
+    watch.lap("face_resection")
     faces = face_agreement(product, inputs.skeletons) if inputs.skeletons is not None else {}
     watch.lap("face_agreement")
     exo, devices = manifest.exo_cameras, inputs.devices
@@ -634,6 +653,7 @@ def _solve_with_report(manifest_or_capture_dir, config: CameraPosesSettings) -> 
         alignment_files=alignment_files,
         rig_radius_m=rig_radius(product),
         face_agreement=faces,
+        face_resection=resection,
     )
     return product, report
 

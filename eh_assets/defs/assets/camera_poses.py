@@ -105,6 +105,9 @@ class CameraPosesConfig(dg.Config):
                                              "than this fraction of the points more than ground_threshold_m below "
                                              "them are rejected (this project: SfM outliers are 0.2-0.8% below the "
                                              "floor on the sample clips; a band at 0.9 m has ~10% below it)")
+    exo_face_resection: bool = Field(_DEFAULTS.exo_face_resection, description="after the rig BA, move each exo camera "
+                                     "along its SIFT valley to where the wearers' face keypoints put it, the devices "
+                                     "held (this project, eh_core.calibration.face_resection; docs/camera-poses.md)")
     min_inlier_ratio: float = Field(_DEFAULTS.min_inlier_ratio, description="fewest RANSAC inliers per device, fraction (this project)")
     ground_threshold_m: float = Field(_DEFAULTS.ground_threshold_m, description="ground inlier distance, official code (max_dist=0.1)")
     ground_iterations: int = Field(_DEFAULTS.ground_iterations, description="plane RANSAC hypotheses (docs/camera-poses.md)")
@@ -168,7 +171,7 @@ _SPECS = [
 ]
 
 
-@clip_asset(code_version="3", kinds={"pycolmap"}, check_specs=_SPECS, retry_policy=HEAVY_RETRY)  # 3: one BLAS thread (the same product under every thread setting), the wearer-faces check
+@clip_asset(code_version="4", kinds={"pycolmap"}, check_specs=_SPECS, retry_policy=HEAVY_RETRY)  # 4: the exo cameras resected onto the wearers' faces
 def camera_poses(context: dg.AssetExecutionContext, config: CameraPosesConfig, clip_manifest: ClipManifest):
     """Exo cameras by pycolmap SfM (exo frames + a subsample of ego RGB, known intrinsics held
     fixed), each Aria device's VIO aligned into it by RANSAC Umeyama, the world in the first
@@ -199,6 +202,10 @@ def camera_poses(context: dg.AssetExecutionContext, config: CameraPosesConfig, c
         "device_scale_deviation_max": _num(max((abs(s - 1.0) for s in report.device_scale.values()), default=0.0)),
         "device_table": markdown_table(("device", "rgb frames in SfM", "registered", "inliers", "inlier ratio",
                                         "scale VIO->world"), rows),
+        # how far the faces moved the exo cameras from the SIFT solve: a gt-free size of its valley
+        **{f"face_resection_{k}": _num(v) for k, v in report.face_resection.items()
+           if k in ("shift_m_max", "turn_deg_max")},
+        "face_resection_cameras_kept": ", ".join(report.face_resection.get("cameras_kept", [])) or "-",
         **{f"seconds_{k}": float(v) for k, v in report.seconds.items()},
         **native_log.as_metadata(),
     }
