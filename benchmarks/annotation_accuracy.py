@@ -1,7 +1,8 @@
 """The structure of the paper's Table 2 on synthetic clips with ground truth: 3D pose error (cm)
 with 4, 8 and 12 exo cameras (all losses of eq. 1), with 12 cameras each loss ablated in turn, and
-the noise-aware triangulation (``TriangulationSettings`` defaults) against the official pixel
-residuals and without the left/right swap fix (docs/poses-3d.md, "Noise-aware triangulation").
+the noise-aware triangulation (``TriangulationSettings`` defaults) without the left/right swap fix
+and against the method before it ("before": the official pixel residuals, no swap fix, eq. 1 with
+temporal weight 1 and no precision weights; docs/poses-3d.md, "Noise-aware triangulation").
 
     .venv/bin/python benchmarks/annotation_accuracy.py [--root /tmp/eh_table2] [--clips tagging:1 fencing:2]
         [--frames 60]
@@ -95,9 +96,10 @@ def main() -> None:
     full = RefinementWeights()
     configs = [Config(f"{n} exo, all losses", n) for n in (4, 8, 12)]
     configs += [Config(f"12 exo, no {name}", 12, dataclasses.replace(full, **{name: 0.0})) for name in ABLATIONS]
+    before = RefinementWeights(temporal=1.0)  # the default before the noise-aware triangulation
     configs += [Config("12 exo, no swap fix", 12, triangulation=(("fix_left_right_swaps", False),)),
-                Config("12 exo, official pixels", 12, triangulation=OFFICIAL, weigh_by_uncertainty=False),
-                Config("4 exo, official pixels", 4, triangulation=OFFICIAL, weigh_by_uncertainty=False)]
+                Config("12 exo, before", 12, before, triangulation=OFFICIAL, weigh_by_uncertainty=False),
+                Config("4 exo, before", 4, before, triangulation=OFFICIAL, weigh_by_uncertainty=False)]
     prepared = [(clip, *poses2d_of(clip)) for clip in clips]
     print(f"\n{'setting':<24} {'triangulated cm':>16} {'refined cm':>11} {'joints':>7} {'swaps':>6}")
     for config in configs:

@@ -1,6 +1,8 @@
 """Grid over the refinement weights (eq. 1) on sample clips with ground truth.
 
     .venv/bin/python benchmarks/refinement_weights.py data_samples/tagging_s01 data_samples/fencing_s02
+    .venv/bin/python benchmarks/refinement_weights.py data_samples/tagging_s01 data_samples/fencing_s02 \
+        --orders 2 --temporal 0.2 0.3 0.5 1 --limb 100 --symmetry 10 --uncertainty on off
     .venv/bin/python benchmarks/refinement_weights.py --diagnose data_samples/tagging_s01
 
 Runs the annotation chain up to poses_3d with ground-truth camera poses (so the grid sees
@@ -81,21 +83,30 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("clips", nargs="+", type=Path)
     parser.add_argument("--diagnose", action="store_true", help="the velocity-term diagnosis table only")
+    parser.add_argument("--orders", type=int, nargs="+", default=[1, 2], help="temporal orders of the grid")
+    parser.add_argument("--temporal", type=float, nargs="+", default=[0.1, 1, 10], help="temporal weights")
+    parser.add_argument("--limb", type=float, nargs="+", default=[1, 100], help="limb weights")
+    parser.add_argument("--symmetry", type=float, nargs="+", default=[1, 10], help="symmetry weights")
+    parser.add_argument("--uncertainty", choices=("on", "off"), nargs="+", default=["on"],
+                        help="refine_poses' weigh_by_uncertainty setting(s)")
     args = parser.parse_args()
     if args.diagnose:
         for clip in args.clips:
             diagnose(clip)
         return
-    print("| clip | temporal order | temporal | limb | symmetry | MPJPE cm |")
-    print("| --- | ---: | ---: | ---: | ---: | ---: |")
+    print("| clip | temporal order | temporal | limb | symmetry | by uncertainty | MPJPE cm |")
+    print("| --- | ---: | ---: | ---: | ---: | --- | ---: |")
     for clip in args.clips:
         manifest, poses3d = triangulated(clip)
-        print(f"| {clip.name} | poses_3d | | | | {100 * evaluate_poses_3d(poses3d, clip)['mpjpe_m']:.2f} |")
-        for order, temporal, limb, symmetry in itertools.product([1, 2], [0.1, 1, 10], [1, 100], [1, 10]):
+        print(f"| {clip.name} | poses_3d | | | | | {100 * evaluate_poses_3d(poses3d, clip)['mpjpe_m']:.2f} |")
+        for order, temporal, limb, symmetry, by in itertools.product(args.orders, args.temporal, args.limb,
+                                                                      args.symmetry, args.uncertainty):
             weights = RefinementWeights(limb=limb, symmetry=symmetry, temporal=temporal, regularisation=1)
-            refined = refine_poses(poses3d, weights, temporal_order=order, fps=manifest.fps)
+            refined = refine_poses(poses3d, weights, temporal_order=order, fps=manifest.fps,
+                                   weigh_by_uncertainty=by == "on")
             error = evaluate_poses_3d_refined(refined, clip)["mpjpe_refined_m"]
-            print(f"| {clip.name} | {order} | {temporal} | {limb} | {symmetry} | {100 * error:.2f} |", flush=True)
+            print(f"| {clip.name} | {order} | {temporal:g} | {limb:g} | {symmetry:g} | {by} | {100 * error:.2f} |",
+                  flush=True)
 
 
 if __name__ == "__main__":

@@ -77,18 +77,20 @@ class RefinementWeights:
     symmetry: equal left and right limb lengths. Tuned: at 10 left and right differ by ~0.2 mm.
     temporal: smoothness of order ``temporal_order``, on the k-th time derivative in units of
         ``TEMPORAL_REFERENCE_INTERVAL_S`` (0.05 s), so independent of the clip's frame rate and
-        equal to a per-frame weight at 20 fps (module doc). Default 1 for k = 2, chosen on the
+        equal to a per-frame weight at 20 fps (module doc). Default 0.5 for k = 2, chosen on the
         sample clips (20 fps, running and lunging; grid in docs/poses-3d.md,
-        `benchmarks/refinement_weights.py`): tagging_s01 MPJPE 4.20 -> 2.89 cm at 1, 4.79 cm
-        at 10 (over-smooths fast limbs); fencing_s02 3.92 -> 2.29 cm at 1, 2.60 at 10. The
-        slower 30 fps walking skeleton prefers 10 per 30 fps frame, i.e. 10 (20/30)^4 = 1.98
-        here. The official k = 1 uses 1 per frame (at 20 fps: 1).
+        `benchmarks/refinement_weights.py`) under the noise-aware triangulation, whose joints
+        need less smoothing: the mean of the two clips is 2.29 cm at 0.5, 2.33 at 0.3 and at 1
+        (tagging_s01 prefers 0.3-0.5, fencing_s02 1). Before it, with the pixel triangulation, 1
+        was best (tagging_s01 4.20 -> 2.89 cm, 4.79 at 10: over-smooths fast limbs). The slower
+        30 fps walking skeleton prefers 10 per 30 fps frame, i.e. 10 (20/30)^4 = 1.98 here. The
+        official k = 1 uses 1 per frame (at 20 fps: 1).
     regularisation: data term tying the result to the triangulated joints. Official value 1.
     """
 
     limb: float = 100.0
     symmetry: float = 10.0
-    temporal: float = 1.0
+    temporal: float = 0.5
     regularisation: float = 1.0
 
     def __post_init__(self) -> None:

@@ -27,8 +27,8 @@ class Poses3DRefinedConfig(dg.Config):
     symmetry: float = Field(_W.symmetry, description="Left/right symmetry weight (tuned 10).")
     temporal: float = Field(_W.temporal, description=(
         "Temporal smoothness weight on the time derivative of order temporal_order, in time units of "
-        "0.05 s so independent of the frame rate (eh_core.pose_refinement): tuned 1 for acceleration on "
-        "the 20 fps sample clips; the official code uses 1 on velocity per 20 fps frame."))
+        "0.05 s so independent of the frame rate (eh_core.pose_refinement): tuned 0.5 for acceleration on "
+        "the 20 fps sample clips (noise-aware triangulation); the official code uses 1 on velocity per 20 fps frame."))
     temporal_order: int = Field(2, description="2: penalise acceleration (default, tuned); 1: velocity, as the official code.")
     regularisation: float = Field(_W.regularisation, description="Data term weight (official 1).")
     weigh_by_uncertainty: bool = Field(True, description=(
@@ -39,7 +39,7 @@ class Poses3DRefinedConfig(dg.Config):
 
 
 @clip_asset(
-    code_version="3", kinds={"scipy"},  # 3: precision-weighted data term
+    code_version="4", kinds={"scipy"},  # 4: temporal weight 0.5 (3: precision-weighted data term)
     check_specs=[
         dg.AssetCheckSpec(CHECK_LIMB_COV, asset="poses_3d_refined", description="Per-limb length CoV over the clip."),
         dg.AssetCheckSpec(CHECK_CHANGE, asset="poses_3d_refined", description="Mean joint change against poses_3d."),
