@@ -50,7 +50,7 @@ def main() -> None:
     truth = walking_skeleton(args.frames)
     settings = [
         ("acceleration, w_t=10 (walk-tuned)", per_walk_frame(10, 2), 2),
-        ("default (w_t=1 per 0.05 s)", RefinementWeights(), 2),
+        ("w_t=1 per 0.05 s (the default until 2026-12-25)", RefinementWeights(temporal=1.0), 2),
         ("velocity term, all weights 1", per_walk_frame(1, 1, limb=1, symmetry=1), 1),
         ("velocity term, w_t=1", per_walk_frame(1, 1), 1),
         ("acceleration, w_t=1", per_walk_frame(1, 2), 2),
