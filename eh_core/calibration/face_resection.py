@@ -166,8 +166,9 @@ def resect_exo_cameras(poses, skeletons: Skeletons, anchors: dict,
     camera -> (M, 3) world points it sees (its SIFT points): each camera moves along its SIFT
     valley, its orientation following its centre; a camera without anchors keeps its pose. Every
     device's RGB poses are held. Why not all 6 degrees of freedom: the heads lie in a slab at about
-    the cameras' height, a weak hold on the orientations (6-DoF fits on fencing_s02 turned the
-    cameras 0.14 -> 0.35 deg off gt while their centres improved). Returns a :class:`FaceResection`; apply it with :func:`with_resection`."""
+    the cameras' height, a weak hold on the orientations (a 6-DoF prototype on fencing_s02 turned
+    the cameras away from gt while their centres improved). Returns a :class:`FaceResection`;
+    apply it with :func:`with_resection`."""
     start, devices = product_rig(poses)
     cameras = dict(start)
     offsets = {d: np.zeros((5, 3)) for d in devices}
