@@ -45,6 +45,7 @@ class BoxSettings:
     bottom_weight: float = 2.0  # refinement cost: IoU - this x |bottom edge difference| / proposal height
     temporal_weight: float = 1.0  # refinement cost: + this x IoU with the person's box one frame before
     depth_order: bool = False  # match a proposal by its part not hidden by nearer proposals (off: measured worse, docs/boxes.md)
+    head_weight: float = 1.0  # refinement cost: - this x distance of the wearer's glasses' projection outside the detection / proposal size
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,6 +64,9 @@ class Boxes2D(Product):
         depth                 (N,) f8  camera centre -> cylinder centre, metres
         occlusion             (N,) f8  fraction of the proposal covered by nearer proposals
         in_image              (N,) f8  fraction of the cylinder's projected samples inside the image
+        head                  (N, 2) f8 the wearer's glasses (the cylinder's head point) in the view,
+                                        pixels; NaN for a person without glasses (exo-only
+                                        captures) or where it does not project
         visible               (N,) bool matched, or (occluded at most ``max_occlusion`` and at
                                         least ``min_in_image`` in the image): an unconfirmed,
                                         mostly hidden or cut-off amodal proposal is kept but
@@ -72,7 +76,7 @@ class Boxes2D(Product):
         settings   BoxSettings as a dict
     """
 
-    SCHEMA_VERSION = 1
+    SCHEMA_VERSION = 2
 
     view: np.ndarray
     frame: np.ndarray
@@ -91,6 +95,7 @@ class Boxes2D(Product):
     occlusion: np.ndarray
     in_image: np.ndarray
     visible: np.ndarray
+    head: np.ndarray
     detector: str
     settings: dict
 
@@ -177,7 +182,7 @@ def propose_boxes(cylinders: Cylinders, poses: CameraPoses, manifest: ClipManife
     inner = cylinder_samples(cylinders.center_bottom, cylinders.axis, cylinders.radius, cylinders.height,
                              interior=True)
     centre = cylinders.center_bottom + cylinders.axis * cylinders.height[:, None] / 2
-    rows: dict[str, list] = {k: [] for k in ("view", "frame", "person", "box", "depth", "occlusion", "in_image")}
+    rows: dict[str, list] = {k: [] for k in ("view", "frame", "person", "box", "depth", "occlusion", "in_image", "head")}
     frames = sorted(set(np.asarray(cylinders.frame).tolist()) & {int(f) for f in manifest.frames})
     for view, device, kind, width, height in zip(manifest.view, manifest.device, manifest.kind,
                                                  manifest.width, manifest.height):
@@ -226,6 +231,9 @@ def propose_boxes(cylinders: Cylinders, poses: CameraPoses, manifest: ClipManife
             rows["depth"].append(depth)
             rows["occlusion"].append(occlusion_ratios(boxes_arr, depth, s.occlusion_grid))
             rows["in_image"].append(np.asarray(fractions))
+            glasses = np.where((cylinders.device[keep_arr] != "")[:, None], cylinders.head[keep_arr], np.nan)
+            with np.errstate(invalid="ignore"):
+                rows["head"].append(np.asarray(camera.world_to_pixel(glasses), dtype=np.float64).reshape(-1, 2))
     n = len(rows["view"])
     box = np.concatenate(rows["box"]) if n else np.zeros((0, 4))
     occlusion = np.concatenate(rows["occlusion"]) if n else np.zeros(0)
@@ -238,15 +246,25 @@ def propose_boxes(cylinders: Cylinders, poses: CameraPoses, manifest: ClipManife
         proposal=box, score=np.zeros(n), detection_score=nan, match_iou=nan.copy(),
         source=np.full(n, "proposal", dtype=object).astype(str), matched=np.zeros(n, bool),
         depth=np.concatenate(rows["depth"]) if n else np.zeros(0), occlusion=occlusion,
-        in_image=in_image, visible=(occlusion <= s.max_occlusion) & (in_image >= s.min_in_image), detector="", settings=dataclasses.asdict(s),
+        in_image=in_image, visible=(occlusion <= s.max_occlusion) & (in_image >= s.min_in_image),
+        head=np.concatenate(rows["head"]) if n else np.zeros((0, 2)), detector="", settings=dataclasses.asdict(s),
     )
 
 
 # ------------------------------------------------------------------------------ refinement
 
 
+def distance_outside(points: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """(N, M) distance (pixels) of points (N, 2) outside boxes (M, 4) ``[x0, y0, x1, y1]``: 0 inside,
+    NaN for a NaN point."""
+    dx = np.maximum(np.maximum(boxes[None, :, 0] - points[:, None, 0], points[:, None, 0] - boxes[None, :, 2]), 0.0)
+    dy = np.maximum(np.maximum(boxes[None, :, 1] - points[:, None, 1], points[:, None, 1] - boxes[None, :, 3]), 0.0)
+    return np.hypot(dx, dy)
+
+
 def match_boxes(a: np.ndarray, b: np.ndarray, min_iou: float, bottom_weight: float = 0.0,
                 previous: np.ndarray | None = None, temporal_weight: float = 0.0,
+                heads: np.ndarray | None = None, head_weight: float = 0.0,
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Hungarian matching of (N, 4) and (M, 4) boxes maximizing total IoU; pairs below
     ``min_iou`` are dropped. Returns (rows into a, rows into b, their IoUs).
@@ -255,6 +273,8 @@ def match_boxes(a: np.ndarray, b: np.ndarray, min_iou: float, bottom_weight: flo
     (bottom edges ``y1``, ``a``'s heights; the gate stays on IoU): see ``refine_boxes``.
     ``previous`` (N, 4): the box each row of ``a`` had one frame before (NaN rows: none); adds
     ``temporal_weight * IoU(previous_a, b)`` to the score (the gate stays on IoU with ``a``).
+    ``heads`` (N, 2): a point each row of ``a`` must lie in (NaN: none); subtracts ``head_weight x``
+    its distance outside ``b`` over ``a``'s size (``sqrt(area)``) from the score.
     """
     if len(a) == 0 or len(b) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
@@ -269,6 +289,9 @@ def match_boxes(a: np.ndarray, b: np.ndarray, min_iou: float, bottom_weight: flo
             carried = np.zeros_like(iou)
             carried[known] = box_iou_xyxy(previous[known], b)
             score = score + temporal_weight * carried
+    if head_weight and heads is not None:
+        size = np.sqrt(np.maximum((a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1]), 1.0))
+        score = score - head_weight * np.nan_to_num(distance_outside(heads, b), nan=0.0) / size[:, None]
     ri, ci = linear_sum_assignment(score, maximize=True)
     ok = iou[ri, ci] >= min_iou
     return ri[ok], ci[ok], iou[ri[ok], ci[ok]]
@@ -277,7 +300,8 @@ def match_boxes(a: np.ndarray, b: np.ndarray, min_iou: float, bottom_weight: flo
 def refine_boxes(proposals: Boxes2D, detections: Detections, min_iou: float = 0.1,
                  bottom_weight: float = BoxSettings.bottom_weight,
                  temporal_weight: float = BoxSettings.temporal_weight,
-                 depth_order: bool = BoxSettings.depth_order) -> Boxes2D:
+                 depth_order: bool = BoxSettings.depth_order,
+                 head_weight: float = BoxSettings.head_weight) -> Boxes2D:
     """Replace each proposal by its Hungarian-matched detection of the same view and frame
     (pairs >= ``min_iou``); a matched proposal is always visible.
 
@@ -297,6 +321,12 @@ def refine_boxes(proposals: Boxes2D, detections: Detections, min_iou: float = 0.
     the cylinder's contact with the ground plane, the best-placed part of the proposal. 0 is plain
     IoU (the official code). On tagging_s01 plain IoU swaps 18 of ~1450 pairs in such views (id
     accuracy 0.988); weights 1.5-6 give 0.992-0.993 at the same mean IoU (docs/boxes.md).
+
+    The wearer's glasses (``head_weight``): the one point of a wearer known exactly in every view
+    (VIO) must lie in their detection; a detection that leaves it outside loses ``head_weight x``
+    the distance over the proposal's size. Two people one behind the other close to a wearer
+    (nearly the same detection box, the cylinders fitting both; docs/boxes.md) differ by where
+    their heads project. 0: off; people without glasses (exo-only captures) have none.
 
     ``depth_order``: each proposal enters the score (and the gate) by its part that nearer
     proposals leave visible (:func:`visible_parts`), since a detector boxes what it sees: a person
@@ -332,7 +362,8 @@ def refine_boxes(proposals: Boxes2D, detections: Detections, min_iou: float = 0.
         if depth_order:
             compared = visible_parts(compared, proposals.depth[prop_rows_arr], grid)
         pi, di, iou = match_boxes(compared, detections.box[det_rows].astype(np.float64),
-                                  min_iou, bottom_weight, previous, temporal_weight)
+                                  min_iou, bottom_weight, previous, temporal_weight,
+                                  proposals.head[prop_rows_arr], head_weight)
         rows = prop_rows_arr[pi]
         box[rows] = detections.box[det_rows[di]]
         det_score[rows] = detections.score[det_rows[di]]
@@ -346,5 +377,6 @@ def refine_boxes(proposals: Boxes2D, detections: Detections, min_iou: float = 0.
         source=np.where(matched, "refined", "proposal").astype(str), matched=matched,
         visible=matched | proposals.visible, detector=detections.source,
         settings={**proposals.settings, "min_iou": float(min_iou), "bottom_weight": float(bottom_weight),
-                  "temporal_weight": float(temporal_weight), "depth_order": bool(depth_order)},
+                  "temporal_weight": float(temporal_weight), "depth_order": bool(depth_order),
+                  "head_weight": float(head_weight)},
     )

@@ -116,7 +116,7 @@ def test_evaluate_boxes_scores_a_perturbed_copy_of_the_truth(data_root):
                   x2=shifted[:, 2], y2=shifted[:, 3], proposal=shifted, score=np.ones(n),
                   detection_score=np.ones(n), match_iou=np.ones(n), source=np.full(n, "refined"),
                   matched=np.ones(n, bool), depth=np.ones(n), occlusion=np.zeros(n), in_image=np.ones(n),
-                  visible=np.ones(n, bool), detector="test", settings={})
+                  visible=np.ones(n, bool), head=np.full((n, 2), np.nan), detector="test", settings={})
     scores = evaluate_boxes(est, data_root / CLIP)
     assert scores["box_iou_mean"] == pytest.approx(0.9 / 1.1, abs=1e-6)  # exact up to float32 GT boxes
     assert scores["box_id_accuracy"] == pytest.approx(1 - 1 / n)

@@ -113,7 +113,7 @@ def _proposals(boxes: np.ndarray, view="cam01", frame=1) -> Boxes2D:
         x2=boxes[:, 2], y2=boxes[:, 3], proposal=boxes, score=np.zeros(n), detection_score=np.full(n, np.nan),
         match_iou=np.full(n, np.nan), source=np.full(n, "proposal"), matched=np.zeros(n, bool),
         depth=np.arange(n, dtype=float), occlusion=np.zeros(n), in_image=np.ones(n), visible=np.ones(n, bool),
-        detector="", settings={},
+        head=np.full((n, 2), np.nan), detector="", settings={},
     )
 
 
@@ -209,3 +209,18 @@ def test_visible_parts_crop_a_box_to_what_nearer_boxes_leave_uncovered():
     np.testing.assert_array_equal(out[0], boxes[0])
     np.testing.assert_allclose(out[1], [60.0, 0.0, 120.0, 120.0], atol=120 / 12)
     np.testing.assert_array_equal(out[2], boxes[2])
+
+
+def test_the_glasses_decide_between_two_people_behind_one_another():
+    """Two wearers one behind the other: their proposals are the same box and fit both detections
+    alike (A, and B 1 px to the right). Proposal 0's glasses project just right of A, inside B only,
+    proposal 1's inside both: the head term gives B to 0 and A to 1; at weight 0 (or without
+    glasses, NaN) the tie goes the other way."""
+    props = np.array([[0, 0, 20, 40], [0, 0, 20, 40]], float)
+    dets = np.array([[0, 0, 20, 40], [1, 0, 21, 40]], float)
+    det = Detections(view=np.full(2, "cam01"), frame=np.full(2, 1), box=dets.astype(np.float32),
+                     score=np.full(2, 0.9, np.float32), source="unit", simulated=False, parameters={})
+    heads = dataclasses.replace(_proposals(props), head=np.array([[20.5, 5.0], [10.0, 5.0]]))
+    np.testing.assert_array_equal(refine_boxes(heads, det, head_weight=1.0).boxes, dets[::-1])
+    np.testing.assert_array_equal(refine_boxes(heads, det, head_weight=0.0).boxes, dets)
+    np.testing.assert_array_equal(refine_boxes(_proposals(props), det, head_weight=1.0).boxes, dets)

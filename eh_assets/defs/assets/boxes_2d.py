@@ -49,6 +49,9 @@ class Boxes2DConfig(dg.Config):
     temporal_weight: float = Field(_DEFAULTS.temporal_weight, description="Refinement cost: + this x IoU of a "
                                    "detection with the person's matched box one frame before, same view (this "
                                    "project: identity over time, docs/boxes.md; 0 = per-frame matching).")
+    head_weight: float = Field(_DEFAULTS.head_weight, description="Refinement cost: - this x distance of the "
+                               "wearer's glasses' projection outside a detection / the proposal's size (this project: "
+                               "two people one behind the other, docs/boxes.md; 0 = off).")
     min_coverage: float = Field(0.5, description="Check (WARN): fraction of proposals a detection confirms.")
     min_gt_iou: float = Field(0.85, description="Evaluation (WARN, clips with gt/): mean IoU against GT boxes.")
     min_gt_id_accuracy: float = Field(0.99, description="Evaluation (WARN, clips with gt/): id accuracy of matched boxes.")
@@ -65,7 +68,7 @@ def _detector(config: Boxes2DConfig, manifest: ClipManifest) -> PersonDetector:
 
 
 @clip_asset(
-    code_version="2", kinds={"scipy"}, retry_policy=HEAVY_RETRY,
+    code_version="3", kinds={"scipy"}, retry_policy=HEAVY_RETRY,  # 3: the glasses in the matching score (head_weight)
     check_specs=[
         dg.AssetCheckSpec(CHECK_COVERAGE, asset="boxes_2d", description="Fraction of proposals matched to a detection."),
         dg.AssetCheckSpec(CHECK_GT_IOU, asset="boxes_2d", description="Mean IoU against gt/ boxes (synthetic clips)."),
@@ -82,7 +85,7 @@ def boxes_2d(context: dg.AssetExecutionContext, config: Boxes2DConfig, clip_mani
     proposals = propose_boxes(cylinders, camera_poses, clip_manifest, settings)
     detections = _detector(config, clip_manifest).detect(clip_manifest, views=sorted(set(proposals.view.tolist())))
     boxes = refine_boxes(proposals, detections, min_iou=config.min_iou, bottom_weight=config.bottom_weight,
-                         temporal_weight=config.temporal_weight)
+                         temporal_weight=config.temporal_weight, head_weight=config.head_weight)
     coverage = float(boxes.matched.mean()) if boxes.num_rows else 0.0
     metadata: dict[str, object] = {
         "proposals": boxes.num_rows, "matched": int(boxes.matched.sum()), "coverage": coverage,
