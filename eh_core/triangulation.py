@@ -480,12 +480,7 @@ def _huber_refine(views: _ViewSet, X, use, delta, iterations) -> np.ndarray:
     component-major copies (3, 4, n, C) of the linearised projections: elementwise products over
     (n, C) planes are several times faster in numpy than stacks of tiny matrix products."""
     X = X.copy()
-    idx = np.flatnonzero(np.isfinite(X).all(1) & (use.sum(1) >= 2))
-    lin = np.ascontiguousarray(np.moveaxis(views.linear[idx], (2, 3), (0, 1)))  # (3, 4, n, C)
-    # Rows 0-1 over the expected error: offsets (and the Huber scale) in units of it; the
-    # depth row is untouched, so the front test and the offsets' ratio form still hold.
-    lin[:2] /= views.noise[idx]
-    w2 = np.where(use[idx], views.weight[idx], 0.0) ** 2
+    idx, lin, w2 = _refinement_problem(views, X, use)
     state = _robust_cost(lin, w2, X[idx], delta)
     for _ in range(max(0, iterations)):
         if idx.size == 0:
@@ -513,6 +508,17 @@ def _huber_refine(views: _ViewSet, X, use, delta, iterations) -> np.ndarray:
     return X
 
 
+def _refinement_problem(views: _ViewSet, X, use) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(idx, lin (3, 4, k, C), w2 (k, C)) of the k points with a finite X and >= 2 ``use`` views:
+    their component-major linearised projections, rows 0-1 over the expected error (offsets and
+    the Huber scale in units of it; the depth row untouched, so the front test and the offsets'
+    ratio form still hold), and their squared confidence weights on the ``use`` views."""
+    idx = np.flatnonzero(np.isfinite(X).all(1) & (use.sum(1) >= 2))
+    lin = np.ascontiguousarray(np.moveaxis(views.linear[idx], (2, 3), (0, 1)))
+    lin[:2] /= views.noise[idx]
+    return idx, lin, np.where(use[idx], views.weight[idx], 0.0) ** 2
+
+
 def _robust_cost(lin, w2, X, delta):
     """Huber cost (n,) of points X (n, 3), with offsets (2, n, C), q2 (n, C) and |offset| (n, C).
 
@@ -530,22 +536,22 @@ def _robust_cost(lin, w2, X, delta):
 
 
 def _gauss_newton_step(lin, w2, state, delta) -> np.ndarray:
-    """(n, 3) IRLS Gauss-Newton step for the Huber cost; 0 where the normal matrix is singular.
-
-    d offset_i / dX_j = (L[i, j] - offset_i L[2, j]) / q2, for i in (0, 1), j in (0, 1, 2)."""
-    _, offsets, depth, r = state
-    front = depth > 0
-    inv = 1.0 / np.where(front, depth, 1.0)
-    huber = np.where(r <= delta, 1.0, delta / np.maximum(r, 1e-300))
-    H, g = _normal_equations(lin, w2 * huber * front, offsets, inv)
+    """(n, 3) IRLS Gauss-Newton step for the Huber cost; 0 where the normal matrix is singular."""
+    H, g = _normal_equations(lin, w2, state, delta)
     step = -_solve3(H, g)
     step[~np.isfinite(step).all(1)] = 0.0
     return step
 
 
-def _normal_equations(lin, omega, offsets, inv) -> tuple[np.ndarray, np.ndarray]:
-    """Gauss-Newton matrix (n, 3, 3) and gradient (n, 3) of the offsets (2, n, C) with IRLS weights
-    omega (n, C); inv: (n, C) 1 / depth of the linearised projection."""
+def _normal_equations(lin, w2, state, delta) -> tuple[np.ndarray, np.ndarray]:
+    """IRLS Gauss-Newton matrix (n, 3, 3) and gradient (n, 3) of the Huber cost at ``state``
+    (``_robust_cost``'s); the weights are w2 x Huber x in front of the camera.
+
+    d offset_i / dX_j = (L[i, j] - offset_i L[2, j]) / q2, for i in (0, 1), j in (0, 1, 2)."""
+    _, offsets, depth, r = state
+    front = depth > 0
+    inv = 1.0 / np.where(front, depth, 1.0)
+    omega = w2 * np.where(r <= delta, 1.0, delta / np.maximum(r, 1e-300)) * front
     jac = [[(lin[i, j] - offsets[i] * lin[2, j]) * inv for j in range(3)] for i in range(2)]
     n = omega.shape[0]
     H = np.empty((n, 3, 3))
@@ -561,16 +567,10 @@ def _normal_equations(lin, omega, offsets, inv) -> tuple[np.ndarray, np.ndarray]
 def _uncertainty(views: _ViewSet, X, use, delta) -> np.ndarray:
     """(n,) sqrt(trace(H^-1)) at X over the ``use`` views (``TriangulationResult.uncertainty``)."""
     out = np.full(len(X), np.nan)
-    idx = np.flatnonzero(np.isfinite(X).all(1) & (use.sum(1) >= 2))
+    idx, lin, w2 = _refinement_problem(views, X, use)
     if idx.size == 0:
         return out
-    lin = np.ascontiguousarray(np.moveaxis(views.linear[idx], (2, 3), (0, 1)))
-    lin[:2] /= views.noise[idx]
-    w2 = np.where(use[idx], views.weight[idx], 0.0) ** 2
-    _, offsets, depth, r = _robust_cost(lin, w2, X[idx], delta)
-    front = depth > 0
-    huber = np.where(r <= delta, 1.0, delta / np.maximum(r, 1e-300))
-    H, _ = _normal_equations(lin, w2 * huber * front, offsets, 1.0 / np.where(front, depth, 1.0))
+    H, _ = _normal_equations(lin, w2, _robust_cost(lin, w2, X[idx], delta), delta)
     eye = np.broadcast_to(np.eye(3), H.shape)
     inverse = np.stack([_solve3(H, eye[:, :, k]) for k in range(3)], axis=2)  # (n, 3, 3)
     trace = np.trace(inverse, axis1=1, axis2=2)
