@@ -36,6 +36,7 @@ from eh_core.calibration.wearer_faces import (
     face_points,
     fit_offsets,
     product_rig,
+    reprojection_errors,
 )
 from eh_core.camera_poses import STATIC_FRAME
 
@@ -139,16 +140,9 @@ def _joint_fit(found: dict, cameras: dict, devices: dict, offsets: dict, movable
     def residuals(x):
         cams, offs = unpack(x)
         out = []
-        for d, o, obs_cams in obs:
+        for d, o, _ in obs:
             X = face_points(devices[d][1], devices[d][2], offs[d])[o.frame_rows, o.keypoints]
-            r = np.empty((len(o), 2))
-            for c in np.unique(obs_cams):
-                idx = obs_cams == c
-                cam = cams[str(c)]
-                Xc = X[idx] @ cam.T_cam_world[:3, :3].T + cam.T_cam_world[:3, 3]
-                uv = cam.model.project(Xc)
-                uv[Xc[:, 2] <= 0.05] = np.nan
-                r[idx] = (uv - (o.uv[idx] - 0.5)) / o.sigma_px[idx, None]  # observations are COLMAP pixels
+            r = reprojection_errors(o, cams, X) / o.sigma_px[:, None]  # whitened, as fit_offsets'
             out.append(np.where(np.isfinite(r), r, 1e3).ravel())
         return np.concatenate(out)
 

@@ -136,7 +136,7 @@ def _project(camera: ExoCamera, X: np.ndarray) -> np.ndarray:
     return uv
 
 
-def _reprojection_errors(observations: FaceObservations, cameras: Mapping[str, ExoCamera],
+def reprojection_errors(observations: FaceObservations, cameras: Mapping[str, ExoCamera],
                          X: np.ndarray) -> np.ndarray:
     """(K, 2) px: each observation's world point ``X`` (K, 3) projected into its camera, minus the
     observed keypoint (COLMAP pixels, hence the 0.5); NaN where the point left the lens."""
@@ -221,7 +221,7 @@ def fit_offsets(observations: FaceObservations, cameras: Mapping[str, ExoCamera]
         o = offsets.copy()
         o[seen] = x.reshape(-1, 3)
         X = face_points(T_vio_rgb, S_world_vio, o)[observations.frame_rows, observations.keypoints]
-        r = _reprojection_errors(observations, cameras, X) / observations.sigma_px[:, None]
+        r = reprojection_errors(observations, cameras, X) / observations.sigma_px[:, None]
         return np.where(np.isfinite(r), r, 1e3).ravel()
 
     fit = least_squares(residuals, offsets[seen].ravel(), loss="soft_l1", f_scale=3.0, method="trf", max_nfev=50)
@@ -262,7 +262,7 @@ def face_agreement(poses, skeletons: Skeletons, settings: WearerFacesSettings = 
     for d, o in found.items():
         offsets = fit_offsets(o, cameras, devices[d][1], identity, np.zeros((5, 3)))
         X = face_points(devices[d][1], identity, offsets)[o.frame_rows, o.keypoints]
-        errors.append(np.linalg.norm(_reprojection_errors(o, cameras, X), axis=1) / o.sigma_px)
+        errors.append(np.linalg.norm(reprojection_errors(o, cameras, X), axis=1) / o.sigma_px)
         cams.append(o.cameras)
     if not errors:
         return {"face_error_median_sigmas": float("nan"), "face_observations": 0}
